@@ -71,6 +71,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_sim.link_dynamics import LinkDynamics
+from mus_hil.model import FrictionParams, friction_torque
 
 __all__ = [
     "FrictionParams",
@@ -82,18 +83,6 @@ __all__ = [
 ]
 
 Vector3 = tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class FrictionParams:
-    """Motor-side friction, N·m; velocities are JOINT velocities in rad/s (paper eq. 3)."""
-
-    viscous: float  # f_b  N·m·s/rad
-    coulomb: float  # f_c  N·m
-    stribeck: float  # f_s  N·m (static minus Coulomb)
-    stribeck_shape: float  # f_τ s²/rad²: (f_c + f_s·exp(−f_τ·θ̇²))·sgn(θ̇)
-    position_amplitude: float = 0.0  # A: f_p = A·sin(w·θ)·sgn(θ̇), gear-eccentricity-like
-    position_frequency: float = 1.0  # w rad⁻¹
 
 
 def _friction_and_slope(
@@ -110,13 +99,6 @@ def _friction_and_slope(
         - 2.0 * p.stribeck_shape * theta_dot * e * s
     )
     return force, slope
-
-
-def friction_torque(
-    p: FrictionParams, theta: float, theta_dot: float, sign_velocity: float
-) -> float:
-    """Motor-side friction torque F(θ, θ̇) in N·m, sgn() smoothed as tanh(θ̇/sign_velocity)."""
-    return _friction_and_slope(p, theta, theta_dot, sign_velocity)[0]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,201 @@
+"""The simulated arm: every joint module's firmware on top of one coupled plant.
+
+Reacts to frames and to time given by its runner (bus thread, or the in-memory direct link);
+no I/O here. Cycle semantics (DESIGN §4): at SYNC k the plant is first integrated from t_(k-1)
+to t_k under the commands held since the previous SYNC (zero-order hold), then every module
+samples its sensors and sends JointState for t_k. In lockstep the interval is exactly one
+cycle period; in realtime it is the wall time elapsed, in whole cycles.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_sim.faults import Fault
+from firmware_sim.module import JointModule
+from firmware_sim.plant_builder import build_plant
+from firmware_sim.sensors import Encoder, TorqueSensor
+from mus_hil.errors import CrcError, DlcError, FrameError
+from mus_hil.protocol import (
+    Emcy, Frame, JointCommand, JointState, JointStatus, Nmt, NmtState, Protocol, Sync)
+from mus_hil.protocol.definition import PROTOCOL_VERSION
+from mus_hil.rig import RigConfig
+
+# Saturation of the JointState signals (a real encoder/ADC saturates; strict encoding would not).
+_POSITION_RANGE = 83.88
+_VELOCITY_RANGE = 32.76
+_TORQUE_RANGE = 32.76
+
+
+@dataclass(frozen=True)
+class SimOverrides:
+    """Departures from the rig's truth, for robustness experiments."""
+
+    friction_scale: float = 1.0
+    payload_scale: float = 1.0                  # mass of the last link
+    torque_noise_scale: float = 1.0
+    external_torque: Callable[[float], Sequence[float]] | None = None   # joint side, N·m, vs sim time
+
+
+def _clamp(value: float, limit: float) -> float:
+    return min(max(value, -limit), limit)
+
+
+class ArmSimulator:
+    """Joint-module firmware for every node of a rig, sharing one plant."""
+
+    def __init__(self, rig: RigConfig, protocol: Protocol, *, mode: str = "lockstep",
+                 overrides: SimOverrides = SimOverrides()) -> None:
+        if mode not in ("lockstep", "realtime"):
+            raise ValueError(f"unknown mode {mode!r}")
+        self.rig = rig
+        self.protocol = protocol
+        self.mode = mode
+        self.overrides = overrides
+        self.period = rig.cycle_period
+        self.plant = build_plant(rig, overrides)
+        rng = np.random.default_rng(rig.seed)
+        self.modules = {m.node_id: JointModule(m.node_id, m.limits, rig.firmware) for m in rig.modules}
+        self._order = [m.node_id for m in rig.modules]
+        self.encoders = [Encoder(m.sensor.encoder_counts_per_rev, rig.cycle_period) for m in rig.modules]
+        self.torque_sensors = [
+            TorqueSensor(m.sensor.torque_offset, m.sensor.torque_noise * overrides.torque_noise_scale, rng)
+            for m in rig.modules]
+        self.sim_time = 0.0
+        self.cycles = 0
+        self._status_every = max(1, round(rig.firmware.status_period / self.period))
+        self._wall_origin: float | None = None
+        self._last_heartbeat: float | None = None
+        self._last_controller_frame: float | None = None
+        self.counters: Counter[str] = Counter()
+
+    # ---- lifecycle -----------------------------------------------------------------------
+    def boot(self, now: float) -> list[Frame]:
+        """Power-up: every module sends its boot-up message and enters PRE-OPERATIONAL."""
+        self._last_heartbeat = now
+        self._wall_origin = now
+        return [self.protocol.heartbeat(n, NmtState.BOOT_UP) for n in self._order]
+
+    # ---- frames ----------------------------------------------------------------------------
+    def handle(self, frame: Frame, now: float) -> list[Frame]:
+        """React to one received frame; returns the frames to send in response."""
+        if frame.arbitration_id < 0:
+            return []
+        try:
+            message = self.protocol.decode(frame.arbitration_id, frame.data)
+        except (CrcError, DlcError) as exc:
+            return self._bad_command_frame(frame, exc)
+        except FrameError as exc:
+            self.counters[exc.kind] += 1
+            return []
+        if isinstance(message, Sync):
+            self._last_controller_frame = now
+            return self._on_sync(now)
+        if isinstance(message, JointCommand):
+            self._last_controller_frame = now
+            module = self.modules[message.node_id]
+            return self._emcy_frames(module.on_command(message, self.sim_time))
+        if isinstance(message, Nmt):
+            self._last_controller_frame = now
+            return self._on_nmt(message)
+        self.counters["ignored"] += 1     # frames of other nodes (or our own echoed back)
+        return []
+
+    def _bad_command_frame(self, frame: Frame, exc: FrameError) -> list[Frame]:
+        self.counters[exc.kind] += 1
+        kind = self.protocol.kind_of(frame.arbitration_id)
+        if kind is None or kind[0] != "JointCommand":
+            return []
+        module = self.modules[kind[1]]
+        return self._emcy_frames(module.bad_frame("crc" if isinstance(exc, CrcError) else "dlc"))
+
+    def _on_nmt(self, message: Nmt) -> list[Frame]:
+        out: list[Frame] = []
+        targets = self._order if message.node_id == 0 else [message.node_id]
+        for node_id in targets:
+            module = self.modules.get(node_id)
+            if module is None:
+                continue
+            changed, emcys = module.on_nmt(message.command)
+            out += self._emcy_frames(emcys)
+            if changed:
+                if module.state == NmtState.PRE_OPERATIONAL and message.command >= 0x81:
+                    self.encoders[self._order.index(node_id)].reset()
+                    out.append(self.protocol.heartbeat(node_id, NmtState.BOOT_UP))
+                out.append(self.protocol.heartbeat(node_id, module.state))
+        return out
+
+    def _on_sync(self, now: float) -> list[Frame]:
+        if self.mode == "lockstep":
+            self._integrate(self.period)
+        else:
+            self._integrate_to_wall(now)
+        self.cycles += 1
+        return self._sample()
+
+    # ---- time --------------------------------------------------------------------------------
+    def tick(self, now: float) -> list[Frame]:
+        """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
+        out: list[Frame] = []
+        if self.mode == "realtime":
+            self._integrate_to_wall(now)
+        elif self._last_controller_frame is not None \
+                and now - self._last_controller_frame > self.rig.firmware.idle_watchdog:
+            for module in self.modules.values():
+                if module.enabled and module.last_command_time is not None:
+                    out += self._emcy_frames(module.raise_fault(
+                        Fault.IDLE_WATCHDOG, round((now - self._last_controller_frame) * 1e3)))
+        if self._last_heartbeat is None or now - self._last_heartbeat >= self.rig.firmware.heartbeat_period:
+            self._last_heartbeat = now
+            out += [self.protocol.heartbeat(n, self.modules[n].state) for n in self._order]
+        return out
+
+    def _integrate_to_wall(self, now: float) -> None:
+        if self._wall_origin is None:
+            self._wall_origin = now
+        target = math.floor((now - self._wall_origin) / self.period + 1e-6) * self.period
+        steps = round((target - self.sim_time) / self.period)
+        for _ in range(max(0, min(steps, 1000))):
+            self._integrate(self.period)
+
+    def _integrate(self, dt: float) -> None:
+        torques = [self.modules[n].applied_torque() for n in self._order]
+        locked = [not self.modules[n].torque_active for n in self._order]
+        external = self.overrides.external_torque(self.sim_time) if self.overrides.external_torque else None
+        self.plant.step(torques, dt, external_torque=external, locked=locked)
+        self.sim_time += dt
+
+    # ---- sensing -----------------------------------------------------------------------------
+    def _sample(self) -> list[Frame]:
+        q, v, tau_s = self.plant.q, self.plant.v, self.plant.joint_torque()
+        out: list[Frame] = []
+        for i, node_id in enumerate(self._order):
+            module = self.modules[node_id]
+            out += self._emcy_frames(module.supervise(self.sim_time, float(q[i]), float(v[i])))
+            position, velocity = self.encoders[i].sample(float(q[i]))
+            torque = self.torque_sensors[i].read(float(tau_s[i]))
+            out.append(self.protocol.joint_state(JointState(
+                node_id, _clamp(position, _POSITION_RANGE), _clamp(velocity, _VELOCITY_RANGE),
+                _clamp(torque, _TORQUE_RANGE), module.next_tx_counter(), module.status_bits())))
+        if self.cycles % self._status_every == 0:
+            out += [self._status_frame(i, n) for i, n in enumerate(self._order)]
+        return out
+
+    def _status_frame(self, index: int, node_id: int) -> Frame:
+        module = self.modules[node_id]
+        torque_constant = 0.1   # N·m/A -- assumption for the simulated drive
+        return self.protocol.joint_status(JointStatus(
+            node_id, _clamp(module.applied_torque() / torque_constant, 32.0), 35.0, 24.0,
+            module.faults & 0xFF, PROTOCOL_VERSION))
+
+    def _emcy_frames(self, emcys: list[Emcy]) -> list[Frame]:
+        return [self.protocol.emcy(e) for e in emcys]
+
+    # ---- introspection (tests, tools) --------------------------------------------------------
+    def truth(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.plant.q, self.plant.v

@@ -1,0 +1,54 @@
+"""Runs the arm simulator on a Port: receive, react, send; tick when idle. The I/O edge."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from firmware_sim.arm import ArmSimulator
+from mus_hil.ports import Port
+
+
+class SimRunner:
+    def __init__(self, port: Port, arm: ArmSimulator, *, clock: Callable[[], float] = time.monotonic,
+                 tick_interval: float = 0.001) -> None:
+        self.port = port
+        self.arm = arm
+        self.clock = clock
+        self.tick_interval = tick_interval
+        self.stop_event = threading.Event()
+        self.frames_in = 0
+        self.frames_out = 0
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        """Serve until `stop()`. Exceptions are kept in `error` for the owner to report."""
+        try:
+            self._send(self.arm.boot(self.clock()))
+            next_tick = self.clock()
+            while not self.stop_event.is_set():
+                frame = self.port.recv(self.tick_interval)
+                now = self.clock()
+                if frame is not None:
+                    self.frames_in += 1
+                    self._send(self.arm.handle(frame, now))
+                if now >= next_tick:
+                    self._send(self.arm.tick(now))
+                    next_tick = now + self.tick_interval
+        except BaseException as exc:  # reported by the owner; a sim thread must not die silently
+            self.error = exc
+
+    def _send(self, frames) -> None:
+        for frame in frames:
+            self.port.send(frame)
+            self.frames_out += 1
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+
+def start_in_thread(runner: SimRunner) -> threading.Thread:
+    thread = threading.Thread(target=runner.run, name="firmware-sim", daemon=True)
+    thread.start()
+    return thread

@@ -1,0 +1,26 @@
+"""Control laws, selectable by name."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from mus_hil.control.base import ControlLaw, ControlOutput, Measurement  # noqa: F401
+from mus_hil.errors import ConfigError
+from mus_hil.rig import RigConfig
+
+
+def _pd(rig: RigConfig) -> ControlLaw:
+    from mus_hil.control.pd import JtfPd  # noqa: PLC0415
+    return JtfPd.from_rig(rig)
+
+
+# name -> factory(rig). The paper's controllers register here too.
+CONTROLLERS: dict[str, Callable[[RigConfig], ControlLaw]] = {"pd": _pd}
+
+
+def make_controller(name: str, rig: RigConfig) -> ControlLaw:
+    try:
+        factory = CONTROLLERS[name]
+    except KeyError:
+        raise ConfigError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}") from None
+    return factory(rig)

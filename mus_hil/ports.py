@@ -1,0 +1,64 @@
+"""Ports: how the controller exchanges Frames, over a bus or in memory. No python-can here."""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Protocol
+
+from mus_hil.protocol.messages import Frame
+
+
+class Port(Protocol):
+    def send(self, frame: Frame) -> None: ...
+    def recv(self, timeout: float | None) -> Frame | None: ...
+
+
+class FrameTap(Protocol):
+    def on_frame(self, frame: Frame, direction: str, timestamp: float) -> None: ...
+
+
+class TappedPort:
+    """Shows every frame both ways to a tap (e.g. the recorder), then passes it on."""
+
+    def __init__(self, port: Port, tap: FrameTap, clock: Callable[[], float]) -> None:
+        self.port = port
+        self.tap = tap
+        self.clock = clock
+
+    def send(self, frame: Frame) -> None:
+        self.port.send(frame)
+        self.tap.on_frame(frame, "tx", self.clock())
+
+    def recv(self, timeout: float | None) -> Frame | None:
+        frame = self.port.recv(timeout)
+        if frame is not None:
+            self.tap.on_frame(frame, "rx", frame.timestamp or self.clock())
+        return frame
+
+
+class DirectLink:
+    """The controller's Port wired straight to a node simulator: same encoded frames, no bus.
+
+    `node` is anything with `boot(now)`, `handle(frame, now)` and `tick(now)` returning frames
+    (the firmware simulator). Time is the node's simulated time, so a run is deterministic.
+    """
+
+    def __init__(self, node, clock: Callable[[], float]) -> None:
+        self.node = node
+        self.clock = clock
+        self.inbox: deque[Frame] = deque(node.boot(clock()))
+
+    def send(self, frame: Frame) -> None:
+        now = self.clock()
+        self.inbox.extend(self._stamp(self.node.handle(frame, now), now))
+
+    def recv(self, timeout: float | None) -> Frame | None:
+        if not self.inbox:
+            now = self.clock()
+            self.inbox.extend(self._stamp(self.node.tick(now), now))
+        return self.inbox.popleft() if self.inbox else None
+
+    @staticmethod
+    def _stamp(frames: list[Frame], now: float) -> list[Frame]:
+        return [f._replace(timestamp=now) for f in frames]

@@ -1,0 +1,32 @@
+"""CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xor-out 0xFF), as in AUTOSAR E2E profile 1.
+
+Written out (a 256-entry table) rather than pulled from a CRC package: it is eight lines,
+on the per-frame hot path, and the parameters must be pinned exactly.
+"""
+
+from __future__ import annotations
+
+
+def _table(poly: int) -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_TABLE = _table(0x1D)
+
+
+def crc8_sae_j1850(data: bytes | bytearray) -> int:
+    crc = 0xFF
+    for byte in data:
+        crc = _TABLE[crc ^ byte]
+    return crc ^ 0xFF
+
+
+def command_crc(arbitration_id: int, payload: bytes | bytearray) -> int:
+    """E2E CRC of a command: the COB-ID (little-endian, the data ID) then the payload bytes."""
+    return crc8_sae_j1850(bytes((arbitration_id & 0xFF, arbitration_id >> 8)) + bytes(payload))

@@ -1,0 +1,255 @@
+"""The rig description (TOML): truth for the simulator, nominal estimates for the controller."""
+
+from __future__ import annotations
+
+import hashlib
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from mus_hil.config_reader import TableReader
+from mus_hil.errors import ConfigError
+from mus_hil.model import FrictionParams
+
+
+@dataclass(frozen=True)
+class ModuleTruth:
+    rotor_inertia: float
+    gear_ratio: float
+    friction: FrictionParams
+    rotor_axis: tuple[float, float, float]
+    joint_axis: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    encoder_counts_per_rev: int
+    torque_offset: float
+    torque_noise: float
+
+
+@dataclass(frozen=True)
+class NominalModule:
+    """What the controller believes about a module (truth + calibration error)."""
+
+    rotor_inertia: float
+    gear_ratio: float
+    friction: FrictionParams
+    coupling: tuple[float, ...]     # Λ̂_k,i for k < i
+    sign_velocity: float
+
+    @property
+    def input_gain(self) -> float:
+        """g_i = 1 / (I_m γ): joint acceleration per motor-side N·m."""
+        return 1.0 / (self.rotor_inertia * self.gear_ratio)
+
+
+@dataclass(frozen=True)
+class Limits:
+    torque: float
+    position: tuple[float, float]
+    velocity: float
+
+
+@dataclass(frozen=True)
+class ModuleConfig:
+    node_id: int
+    name: str
+    truth: ModuleTruth | None       # None on a real rig: the simulator is not used there
+    sensor: SensorConfig | None
+    nominal: NominalModule
+    limits: Limits
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    amplitude: tuple[float, ...]
+    frequency: tuple[float, ...]
+    phase: tuple[float, ...]
+    offset: tuple[float, ...]
+    approach_s: float
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    heartbeat_period: float
+    status_period: float
+    watchdog: float
+    idle_watchdog: float
+    bad_frame_limit: int
+    max_counter_delta: int
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    startup_timeout: float
+    heartbeat_timeout: float
+    feedback_timeout: float
+    deadline_miss_limit: int
+    max_tracking_error: float
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    name: str
+    path: str
+    text: str
+    cycle_period: float
+    bus: str
+    seed: int
+    links_urdf: Path | None
+    gravity: tuple[float, float, float]
+    initial_position: tuple[float, ...]
+    trajectory: TrajectoryConfig
+    firmware: FirmwareConfig
+    safety: SafetyConfig
+    modules: tuple[ModuleConfig, ...]
+    controller: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def node_ids(self) -> tuple[int, ...]:
+        return tuple(m.node_id for m in self.modules)
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    def controller_section(self, name: str) -> dict[str, Any]:
+        return self.controller.get(name, {})
+
+
+def default_rig_path() -> Path:
+    return Path(str(resources.files("mus_hil") / "rigs" / "default.toml"))
+
+
+def load_rig(path: Path | str | None = None) -> RigConfig:
+    """Read and validate a rig file; every problem is a ConfigError naming the key."""
+    path = Path(path) if path is not None else default_rig_path()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"rig file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read rig file {path}: {exc}") from None
+    return parse_rig(text, path)
+
+
+def parse_rig(text: str, path: Path | str = "<rig>") -> RigConfig:
+    path = Path(path)
+    source = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: TOML syntax error: {exc}") from None
+    top = TableReader(data, "", source)
+    rig = top.table("rig")
+    name = rig.string("name")
+    cycle_period = rig.number("cycle_period_s", min=1e-4, max=0.1)
+    bus = rig.string("bus", "virtual:mus_hil")
+    seed = rig.integer("seed", 1, min=0)
+    urdf_name = rig.raw("links_urdf", None)
+    if urdf_name is not None and not isinstance(urdf_name, str):
+        raise rig.error("links_urdf", "must be a string path")
+    links_urdf = (path.parent / urdf_name) if urdf_name else None
+    gravity = rig.numbers("gravity", 3, (0.0, -9.81, 0.0))
+    modules_raw = top.raw("module")
+    if not isinstance(modules_raw, list) or not modules_raw:
+        raise ConfigError(f"{source}: at least one [[module]] table is needed")
+    modules = tuple(_module(TableReader(m, f"module[{i}]", source), i)
+                    for i, m in enumerate(modules_raw))
+    n = len(modules)
+    ids = [m.node_id for m in modules]
+    if len(set(ids)) != n:
+        raise ConfigError(f"{source}: duplicate module node_id in {ids}")
+    initial = rig.numbers("initial_position_rad", n, (0.0,) * n)
+    rig.finish()
+
+    traj = top.table("trajectory")
+    trajectory = TrajectoryConfig(
+        amplitude=traj.numbers("amplitude_rad", n, min=0.0, max=3.0),
+        frequency=traj.numbers("frequency_hz", n, min=0.0, max=5.0),
+        phase=traj.numbers("phase_rad", n, (0.0,) * n),
+        offset=traj.numbers("offset_rad", n, (0.0,) * n),
+        approach_s=traj.number("approach_s", 1.5, min=0.1, max=30.0))
+    traj.finish()
+
+    fw = top.table("firmware", {})
+    firmware = FirmwareConfig(
+        heartbeat_period=fw.number("heartbeat_period_s", 0.1, min=0.01, max=10.0),
+        status_period=fw.number("status_period_s", 0.01, min=cycle_period, max=10.0),
+        watchdog=fw.number("watchdog_s", 0.02, min=cycle_period, max=10.0),
+        idle_watchdog=fw.number("idle_watchdog_s", 1.0, min=0.05, max=60.0),
+        bad_frame_limit=fw.integer("bad_frame_limit", 10, min=1, max=10_000),
+        max_counter_delta=fw.integer("max_counter_delta", 3, min=1, max=14))
+    fw.finish()
+
+    sf = top.table("safety", {})
+    safety = SafetyConfig(
+        startup_timeout=sf.number("startup_timeout_s", 5.0, min=0.1, max=600.0),
+        heartbeat_timeout=sf.number("heartbeat_timeout_s", 0.35, min=0.01, max=60.0),
+        feedback_timeout=sf.number("feedback_timeout_s", 1.0, min=0.001, max=60.0),
+        deadline_miss_limit=sf.integer("deadline_miss_limit", 50, min=1, max=100_000),
+        max_tracking_error=sf.number("max_tracking_error_rad", 0.2, positive=True))
+    sf.finish()
+
+    controller_raw = top.raw("controller", {})
+    if not isinstance(controller_raw, dict) or not all(isinstance(v, dict) for v in controller_raw.values()):
+        raise ConfigError(f"{source}: [controller.NAME] sections must be tables")
+    top.finish()
+    return RigConfig(name=name, path=source, text=text, cycle_period=cycle_period, bus=bus,
+                     seed=seed, links_urdf=links_urdf, gravity=gravity, initial_position=initial,
+                     trajectory=trajectory, firmware=firmware, safety=safety, modules=modules,
+                     controller=dict(controller_raw))
+
+
+def _friction(t: TableReader) -> FrictionParams:
+    return FrictionParams(
+        viscous=t.number("viscous", min=0.0), coulomb=t.number("coulomb", min=0.0),
+        stribeck=t.number("stribeck", min=0.0), stribeck_shape=t.number("stribeck_shape", min=0.0),
+        position_amplitude=t.number("position_amplitude", 0.0, min=0.0),
+        position_frequency=t.number("position_frequency", 1.0))
+
+
+def _axis(t: TableReader, key: str) -> tuple[float, float, float]:
+    axis = t.numbers(key, 3)
+    norm = sum(a * a for a in axis) ** 0.5
+    if abs(norm - 1.0) > 1e-6:
+        raise t.error(key, f"must be a unit vector, has norm {norm:.6g}")
+    return axis  # type: ignore[return-value]
+
+
+def _module(m: TableReader, index: int) -> ModuleConfig:
+    node_id = m.integer("node_id", min=1, max=127)
+    name = m.string("name", f"joint{node_id}")
+    truth = sensor = None
+    if "truth" in m._table:
+        t = m.table("truth")
+        truth = ModuleTruth(rotor_inertia=t.number("rotor_inertia", positive=True),
+                            gear_ratio=t.number("gear_ratio", positive=True), friction=_friction(t),
+                            rotor_axis=_axis(t, "rotor_axis"), joint_axis=_axis(t, "joint_axis"))
+        t.finish()
+    if "sensor" in m._table:
+        s = m.table("sensor")
+        sensor = SensorConfig(encoder_counts_per_rev=s.integer("encoder_counts_per_rev", 2**19, min=16),
+                              torque_offset=s.number("torque_offset_nm", 0.0),
+                              torque_noise=s.number("torque_noise_nm", 0.0, min=0.0))
+        s.finish()
+    nom = m.table("nominal")
+    nominal = NominalModule(rotor_inertia=nom.number("rotor_inertia", positive=True),
+                            gear_ratio=nom.number("gear_ratio", positive=True),
+                            friction=_friction(nom),
+                            coupling=nom.numbers("coupling", index, () if index == 0 else None),
+                            sign_velocity=nom.number("sign_velocity", 0.002, positive=True))
+    nom.finish()
+    lim = m.table("limits")
+    position = lim.numbers("position_rad", 2)
+    if position[0] >= position[1]:
+        raise lim.error("position_rad", f"must be [min, max] with min < max, got {list(position)}")
+    limits = Limits(torque=lim.number("torque_nm", positive=True, max=3.2),
+                    position=(position[0], position[1]),
+                    velocity=lim.number("velocity_rad_s", positive=True, max=30.0))
+    lim.finish()
+    m.finish()
+    return ModuleConfig(node_id, name, truth, sensor, nominal, limits)

@@ -1,0 +1,100 @@
+"""Wiring a run together: direct link, or simulator and controller on a bus in one process."""
+
+from __future__ import annotations
+
+from contextlib import ExitStack
+from dataclasses import dataclass
+
+from mus_hil.control import make_controller
+from mus_hil.errors import ConfigError, MusHilError
+from mus_hil.ports import DirectLink, Port, TappedPort
+from mus_hil.protocol import Protocol
+from mus_hil.rig import RigConfig
+from mus_hil.session import ControllerSession, RunResult, SessionObserver
+from mus_hil.transport import BusPort, open_bus, parse_bus_spec
+
+
+@dataclass
+class RunOptions:
+    controller: str = "pd"
+    mode: str = "lockstep"          # lockstep | realtime | direct
+    duration: float = 10.0
+    bus: str | None = None
+    allow_actuation: bool = False
+
+
+def _simulator(rig: RigConfig, protocol: Protocol, mode: str, overrides=None):
+    try:
+        from firmware_sim.arm import ArmSimulator, SimOverrides  # noqa: PLC0415
+    except ModuleNotFoundError as exc:
+        raise ConfigError(f"the firmware simulator needs the sim extra (pip install 'mus-hil[sim]'): {exc}") from None
+    return ArmSimulator(rig, protocol, mode=mode, overrides=overrides or SimOverrides())
+
+
+def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
+                  observer: SessionObserver | None = None, tap=None, overrides=None,
+                  session_hook=None) -> RunResult:
+    """Simulator and controller in this process: in memory (direct) or over a virtual bus."""
+    law = make_controller(options.controller, rig)
+    if options.mode == "direct":
+        arm = _simulator(rig, protocol, "lockstep", overrides)
+        port: Port = DirectLink(arm, clock=lambda: arm.sim_time)
+        if tap is not None:
+            port = TappedPort(port, tap, clock=lambda: arm.sim_time)
+        session = ControllerSession(port, protocol, rig, law, mode="lockstep", duration=options.duration,
+                                    observer=observer)
+        if session_hook:
+            session_hook(session)
+        return session.run()
+
+    from firmware_sim.runner import SimRunner, start_in_thread  # noqa: PLC0415
+
+    spec = parse_bus_spec(options.bus or rig.bus)
+    if not spec.is_virtual:
+        raise ConfigError(f"demo runs the simulated arm and must not use a real bus ({spec.text}); "
+                          "use virtual:NAME, socketcan:vcanN or a loopback remote: bridge")
+    arm = _simulator(rig, protocol, options.mode, overrides)
+    with ExitStack() as stack:
+        sim_bus = open_bus(spec)
+        stack.callback(sim_bus.shutdown)
+        ctrl_bus = open_bus(spec)
+        stack.callback(ctrl_bus.shutdown)
+        runner = SimRunner(BusPort(sim_bus), arm)
+        thread = start_in_thread(runner)
+        stack.callback(thread.join, 5.0)
+        stack.callback(runner.stop)
+        port = BusPort(ctrl_bus)
+        if tap is not None:
+            import time  # noqa: PLC0415
+            port = TappedPort(port, tap, clock=time.time)
+        session = ControllerSession(port, protocol, rig, law, mode=options.mode, duration=options.duration,
+                                    observer=observer)
+        if session_hook:
+            session_hook(session)
+        result = session.run()
+        if runner.error is not None:
+            raise MusHilError(f"firmware simulator failed: {runner.error!r}")
+        return result
+
+
+def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
+               observer: SessionObserver | None = None, tap=None, session_hook=None) -> RunResult:
+    """The controller alone on a bus (separate firmware-sim process, or the real rig)."""
+    spec = parse_bus_spec(options.bus or rig.bus)
+    if not spec.is_virtual and not options.allow_actuation:
+        raise ConfigError(f"{spec.text} is not a virtual bus: running the controller there moves a real "
+                          "arm. Pass --allow-actuation to confirm.")
+    law = make_controller(options.controller, rig)
+    bus = open_bus(spec)
+    try:
+        port: Port = BusPort(bus)
+        if tap is not None:
+            import time  # noqa: PLC0415
+            port = TappedPort(port, tap, clock=time.time)
+        session = ControllerSession(port, protocol, rig, law, mode=options.mode, duration=options.duration,
+                                    observer=observer)
+        if session_hook:
+            session_hook(session)
+        return session.run()
+    finally:
+        bus.shutdown()

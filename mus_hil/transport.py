@@ -1,0 +1,129 @@
+"""The only place python-can types appear: bus specs, opening buses, Frame <-> can.Message."""
+
+from __future__ import annotations
+
+import ipaddress
+from dataclasses import dataclass, field
+from urllib.parse import parse_qsl, urlsplit
+
+import can
+
+from mus_hil.errors import BusOpenError
+from mus_hil.protocol.messages import Frame
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    """`INTERFACE:CHANNEL[?key=value&...]`, e.g. `socketcan:can0?bitrate=1000000`."""
+
+    interface: str
+    channel: str
+    options: dict[str, object] = field(default_factory=dict)
+    text: str = ""
+
+    @property
+    def is_virtual(self) -> bool:
+        """True when frames on this bus cannot reach a real arm."""
+        if self.interface == "virtual":
+            return True
+        if self.interface == "socketcan":
+            return self.channel.startswith("vcan")
+        if self.interface == "remote":
+            host = urlsplit(self.channel if "://" in self.channel else "ws://" + self.channel).hostname
+            return _is_loopback(host)
+        return False
+
+
+def _is_loopback(host: str | None) -> bool:
+    if host in ("localhost",):
+        return True
+    try:
+        return ipaddress.ip_address(host or "").is_loopback
+    except ValueError:
+        return False
+
+
+def _value(text: str) -> object:
+    lowered = text.lower()
+    if lowered in ("true", "yes", "on"):
+        return True
+    if lowered in ("false", "no", "off"):
+        return False
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_bus_spec(text: str) -> BusSpec:
+    """Parse a bus spec; raises BusOpenError with the expected form on anything else."""
+    if ":" not in text:
+        raise BusOpenError(f"bad bus spec {text!r}: expected INTERFACE:CHANNEL[?key=value&...], "
+                           "e.g. virtual:demo, socketcan:vcan0, remote:ws://127.0.0.1:54701/")
+    interface, rest = text.split(":", 1)
+    channel, _, query = rest.partition("?")
+    if not interface or not channel:
+        raise BusOpenError(f"bad bus spec {text!r}: interface and channel are both required")
+    options = {k: _value(v) for k, v in parse_qsl(query, keep_blank_values=True)}
+    return BusSpec(interface, channel, options, text)
+
+
+# Options consumed by the fault-injection wrapper rather than passed to python-can.
+FAULT_OPTIONS = ("drop", "delay_ms", "duplicate", "reorder", "corrupt", "seed")
+
+
+def open_bus(spec: BusSpec | str, *, receive_own_messages: bool = False) -> can.BusABC:
+    """Open a python-can bus with explicit arguments only (no python-can config files)."""
+    if isinstance(spec, str):
+        spec = parse_bus_spec(spec)
+    if spec.interface not in can.interfaces.VALID_INTERFACES:
+        raise BusOpenError(f"unknown bus interface {spec.interface!r} in {spec.text!r}; "
+                           f"known: {', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+    kwargs = {k: v for k, v in spec.options.items() if k not in FAULT_OPTIONS}
+    if receive_own_messages:
+        kwargs["receive_own_messages"] = True
+    try:
+        bus = can.Bus(interface=spec.interface, channel=spec.channel, ignore_config=True, **kwargs)
+    except Exception as exc:  # backends raise OSError, CanError, ImportError, ValueError...
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BusOpenError(f"cannot open bus {spec.text!r}: {detail}") from None
+    if any(k in spec.options for k in FAULT_OPTIONS):
+        from mus_hil.fault_injection import FaultInjectingBus  # noqa: PLC0415
+        bus = FaultInjectingBus(bus, spec.options)
+    return bus
+
+
+def to_message(frame: Frame) -> can.Message:
+    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
+                       check=False)
+
+
+def to_frame(message: can.Message) -> Frame:
+    return Frame(message.arbitration_id, bytes(message.data), message.timestamp)
+
+
+class BusPort:
+    """A Port over a python-can bus: send/recv Frames. Error and remote frames are skipped
+    (and counted), extended ids are passed as unknown frames to the protocol layer."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.error_frames = 0
+
+    def send(self, frame: Frame) -> None:
+        self.bus.send(to_message(frame))
+
+    def recv(self, timeout: float | None) -> Frame | None:
+        message = self.bus.recv(timeout)
+        if message is None:
+            return None
+        if message.is_error_frame or message.is_remote_frame:
+            self.error_frames += 1
+            return Frame(-1, b"", message.timestamp)
+        arbitration_id = message.arbitration_id | (0x8000_0000 if message.is_extended_id else 0)
+        return Frame(arbitration_id, bytes(message.data), message.timestamp)
+
+    def close(self) -> None:
+        self.bus.shutdown()
