@@ -1,0 +1,67 @@
+"""`firmware-sim`: every joint module of the rig, simulated, on a bus."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from firmware_sim.arm import ArmSimulator
+from firmware_sim.runner import SimRunner
+from mus_hil.errors import ConfigError, MusHilError
+from mus_hil.protocol import Protocol
+from mus_hil.rig import load_rig
+from mus_hil.transport import BusPort, open_bus, parse_bus_spec
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="firmware-sim", description=(
+        "Simulated joint-module firmware (NMT, heartbeat, SYNC-driven JointState, watchdog, limits) "
+        "on top of the arm's physics, on a CAN bus."))
+    parser.add_argument("--bus", required=True, help="bus spec, e.g. socketcan:vcan0 or remote:ws://127.0.0.1:54701/")
+    parser.add_argument("--rig", type=Path, default=None, help="rig file (TOML); default: the packaged rig")
+    parser.add_argument("--dbc", type=Path, default=None, help="protocol DBC; default: the packaged one")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--allow-real-bus", action="store_true",
+                        help="run on a non-virtual interface (it would impersonate real joint modules)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return serve(args)
+    except MusHilError as exc:
+        print(f"firmware-sim: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return 0
+
+
+def serve(args: argparse.Namespace) -> int:
+    rig = load_rig(args.rig)
+    protocol = Protocol.load(args.dbc, rig.node_ids)
+    spec = parse_bus_spec(args.bus)
+    if not spec.is_virtual and not args.allow_real_bus:
+        raise ConfigError(f"{spec.text} is not a virtual bus; pass --allow-real-bus to simulate modules on it")
+    arm = ArmSimulator(rig, protocol, mode=args.mode)
+    bus = open_bus(spec)
+    runner = SimRunner(BusPort(bus), arm)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: runner.stop())
+    print(f"firmware-sim: nodes {', '.join(map(str, rig.node_ids))} on {spec.text} ({args.mode})", flush=True)
+    try:
+        runner.run()
+    finally:
+        bus.shutdown()
+    if runner.error is not None:
+        raise MusHilError(f"simulator failed: {runner.error!r}")
+    print(f"firmware-sim: stopped after {arm.cycles} cycles; frames in {runner.frames_in}, "
+          f"out {runner.frames_out}; faults "
+          + ", ".join(f"node {n}: 0x{m.faults:02X}" for n, m in arm.modules.items()), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""`mus-hil`: one entry point, one module per subcommand."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from mus_hil.errors import MusHilError
+
+# Subcommand modules under mus_hil.cli; each defines register(subparsers).
+COMMANDS = ("demo", "run", "busload", "bridge", "gen_dbc")
+# argparse names: module gen_dbc registers "gen-dbc".
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mus-hil", description="Hardware-in-the-loop control over CAN for modular robot arms.")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"mus_hil.cli.{name}").register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MusHilError as exc:
+        print(f"mus-hil {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"mus-hil {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,25 @@
+"""`mus-hil busload`: worst-case bus load from the DBC and the cycle schedule."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from mus_hil.cli.options import positive_float
+from mus_hil.protocol import Protocol
+from mus_hil.protocol.busload import bus_load, format_bus_load
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("busload", help="worst-case bus load of the protocol at a control rate")
+    parser.add_argument("--rate", type=positive_float, default=1000.0, help="control rate in Hz (default 1000)")
+    parser.add_argument("--bitrate", type=int, default=1_000_000, help="bit rate in bit/s (default 1000000)")
+    parser.add_argument("--dbc", type=Path, default=None, help="protocol DBC; default: the packaged one")
+    parser.add_argument("--nodes", type=int, nargs="+", default=[1, 2], help="node ids (default 1 2)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    protocol = Protocol.load(args.dbc, tuple(args.nodes))
+    print(format_bus_load(bus_load(protocol.database, args.rate, args.bitrate), args.rate, args.bitrate))
+    return 0

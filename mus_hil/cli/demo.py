@@ -1,0 +1,38 @@
+"""`mus-hil demo`: simulated arm and controller in one process, zero set-up."""
+
+from __future__ import annotations
+
+import argparse
+
+from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals, write_json
+from mus_hil.cli.report_table import format_table, result_dict
+from mus_hil.runs import RunOptions, run_simulated
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "demo", help="run the simulated 2-DOF arm and the controller in one process",
+        description="Firmware simulator and controller in one process over python-can's virtual bus "
+                    "(lockstep by default), or in memory with --mode direct. Prints per-joint RMS "
+                    "position error and RMS motor torque.")
+    add_rig_options(parser)
+    add_run_options(parser, modes=("lockstep", "realtime", "direct"), default_duration=20.0)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    rig, protocol = load_rig_and_protocol(args)
+    options = RunOptions(controller=args.controller, mode=args.mode, duration=args.duration, bus=args.bus)
+    holder = {}
+
+    def hook(session):
+        holder["session"] = session
+
+    with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None):
+        result = run_simulated(rig, protocol, options, session_hook=hook)
+    print(format_table(result, args.controller))
+    data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
+                       period=rig.cycle_period)
+    print(data["verdict"])
+    write_json(args.json, data)
+    return result.exit_code

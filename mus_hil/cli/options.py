@@ -1,0 +1,67 @@
+"""Options shared by several subcommands, and loading what they name."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+from contextlib import contextmanager
+from pathlib import Path
+
+from mus_hil.control import CONTROLLERS
+from mus_hil.errors import ConfigError
+from mus_hil.protocol import Protocol
+from mus_hil.rig import RigConfig, load_rig
+
+
+def add_rig_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rig", type=Path, default=None, help="rig file (TOML); default: the packaged 2-DOF rig")
+    parser.add_argument("--dbc", type=Path, default=None, help="protocol DBC; default: the packaged mus_joint.dbc")
+
+
+def add_run_options(parser: argparse.ArgumentParser, *, modes: tuple[str, ...], default_duration: float) -> None:
+    parser.add_argument("--bus", default=None, help="bus spec INTERFACE:CHANNEL[?key=value&...] (default: the rig's bus)")
+    parser.add_argument("--controller", default="pd", choices=sorted(CONTROLLERS), help="control law (default: pd)")
+    parser.add_argument("--duration", type=positive_float, default=default_duration,
+                        help=f"tracking time in seconds after the approach (default: {default_duration:g})")
+    parser.add_argument("--mode", default="lockstep", choices=modes, help="cycle mode (default: lockstep)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results as JSON to this file")
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number: {text!r}")
+    return value
+
+
+def load_rig_and_protocol(args: argparse.Namespace) -> tuple[RigConfig, Protocol]:
+    rig = load_rig(args.rig)
+    protocol = Protocol.load(args.dbc, rig.node_ids)
+    return rig, protocol
+
+
+def write_json(path: Path | None, data: dict) -> None:
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=2) + "\n")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc}") from None
+
+
+@contextmanager
+def stop_on_signals(request_stop):
+    """SIGINT/SIGTERM ask the running session to stop safely instead of killing it."""
+    def handler(signum, frame):
+        request_stop(signal.Signals(signum).name)
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)

@@ -1,0 +1,36 @@
+"""`mus-hil run`: the controller on a bus, against firmware-sim or the real rig."""
+
+from __future__ import annotations
+
+import argparse
+
+from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals, write_json
+from mus_hil.cli.report_table import format_table, result_dict
+from mus_hil.runs import RunOptions, run_on_bus
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "run", help="run the controller on a bus (firmware-sim in another process, or the rig)",
+        description="Waits for every node's heartbeat, NMT start, approaches the trajectory start, "
+                    "tracks it for --duration seconds, then zero torque and NMT stop.")
+    add_rig_options(parser)
+    add_run_options(parser, modes=("lockstep", "realtime"), default_duration=20.0)
+    parser.add_argument("--allow-actuation", action="store_true",
+                        help="required on a non-virtual bus: torque commands there move a real arm")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    rig, protocol = load_rig_and_protocol(args)
+    options = RunOptions(controller=args.controller, mode=args.mode, duration=args.duration, bus=args.bus,
+                         allow_actuation=args.allow_actuation)
+    holder = {}
+    with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None):
+        result = run_on_bus(rig, protocol, options, session_hook=lambda s: holder.setdefault("session", s))
+    print(format_table(result, args.controller))
+    data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
+                       period=rig.cycle_period)
+    print(data["verdict"])
+    write_json(args.json, data)
+    return result.exit_code
