@@ -1,0 +1,108 @@
+"""Shared fixtures. Every test fails if it leaves a thread, child process or open bus behind."""
+
+from __future__ import annotations
+
+import gc
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _child_pids() -> set[int]:
+    me = os.getpid()
+    children = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == me and fields[0] != "Z":
+            children.add(int(entry.name))
+    return children
+
+
+def _open_buses() -> list[can.BusABC]:
+    gc.collect()
+    return [o for o in gc.get_objects() if isinstance(o, can.BusABC) and not getattr(o, "_is_shutdown", True)]
+
+
+@pytest.fixture(autouse=True)
+def no_leaks():
+    """Fail a test that leaves a thread, a child process or an un-shut-down bus behind."""
+    threads_before = set(threading.enumerate())
+    children_before = _child_pids()
+    buses_before = {id(b) for b in _open_buses()}
+    yield
+    deadline = time.monotonic() + 3.0
+    while True:
+        threads = [t for t in threading.enumerate() if t not in threads_before and t.is_alive()]
+        children = _child_pids() - children_before
+        if (not threads and not children) or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    buses = [b for b in _open_buses() if id(b) not in buses_before]
+    problems = []
+    if threads:
+        problems.append(f"threads left running: {[t.name for t in threads]}")
+    if children:
+        problems.append(f"child processes left running: {sorted(children)}")
+    if buses:
+        problems.append(f"buses not shut down: {[type(b).__name__ for b in buses]}")
+        for bus in buses:
+            bus.shutdown()
+    if problems:
+        pytest.fail("; ".join(problems))
+
+
+def cli(*args: str, timeout: float = 120, check: bool = False) -> subprocess.CompletedProcess:
+    """Run `mus-hil ARGS` in a subprocess of this interpreter."""
+    result = subprocess.run([sys.executable, "-m", "mus_hil.cli", *args], capture_output=True, text=True,
+                            timeout=timeout, cwd=REPO)
+    if check and result.returncode != 0:
+        raise AssertionError(f"mus-hil {' '.join(args)} exited {result.returncode}:\n{result.stderr}")
+    return result
+
+
+class Bridge:
+    """A `mus-hil bridge --port 0` process; `spec` is what its clients pass to --bus."""
+
+    def __init__(self) -> None:
+        self.process = subprocess.Popen([sys.executable, "-m", "mus_hil.cli", "bridge", "--port", "0"],
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+        line = self.process.stdout.readline().strip()
+        if not line.startswith("bus: "):
+            self.close()
+            raise RuntimeError(f"bridge did not start: {line!r} {self.process.stderr.read()}")
+        self.spec = line.removeprefix("bus: ")
+
+    def close(self) -> None:
+        self.process.terminate()
+        try:
+            self.process.wait(5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait(5)
+        for stream in (self.process.stdout, self.process.stderr):
+            if stream:
+                stream.close()
+
+
+@pytest.fixture
+def bridge():
+    b = Bridge()
+    yield b
+    b.close()
+
+
+def vcan_available() -> bool:
+    return Path("/sys/class/net/vcan0").exists()
