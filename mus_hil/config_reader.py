@@ -78,6 +78,9 @@ class TableReader:
             raise self.error(key, f"must be one of {', '.join(choices)}, got {value!r}")
         return value
 
+    def has(self, key: str) -> bool:
+        return key in self._table
+
     def table(self, key: str, default: Any = _MISSING) -> "TableReader":
         return TableReader(self._get(key, default), self._key(key), self._source)
 

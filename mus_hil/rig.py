@@ -224,13 +224,13 @@ def _module(m: TableReader, index: int) -> ModuleConfig:
     node_id = m.integer("node_id", min=1, max=127)
     name = m.string("name", f"joint{node_id}")
     truth = sensor = None
-    if "truth" in m._table:
+    if m.has("truth"):
         t = m.table("truth")
         truth = ModuleTruth(rotor_inertia=t.number("rotor_inertia", positive=True),
                             gear_ratio=t.number("gear_ratio", positive=True), friction=_friction(t),
                             rotor_axis=_axis(t, "rotor_axis"), joint_axis=_axis(t, "joint_axis"))
         t.finish()
-    if "sensor" in m._table:
+    if m.has("sensor"):
         s = m.table("sensor")
         sensor = SensorConfig(encoder_counts_per_rev=s.integer("encoder_counts_per_rev", 2**19, min=16),
                               torque_offset=s.number("torque_offset_nm", 0.0),
