@@ -36,6 +36,10 @@ class LinkDynamics(Protocol):
         """Gravitational potential energy ``V(q)`` in J (zero reference: base frame origin)."""
         ...
 
+    def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[list[list[float]], list[float]]:
+        """``M_L(q)`` and ``h(q, v)`` as Python lists, the same numbers (the plant's hot path)."""
+        ...
+
 
 class PinocchioMissingError(ModuleNotFoundError):
     """Raised when URDF link dynamics are requested without pinocchio installed."""
@@ -65,6 +69,8 @@ class PinocchioLinks:
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
         # crba fills only the upper triangle; these are the lower entries to mirror.
         self._lower = [(i, j) for i in range(self.n) for j in range(i)]
+        self._crba = self._pin.crba
+        self._nle = self._pin.nonLinearEffects
 
     @classmethod
     def from_urdf(
@@ -84,6 +90,12 @@ class PinocchioLinks:
 
     def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self._pin.nonLinearEffects(self.model, self.data, q, v)
+
+    def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[list[list[float]], list[float]]:
+        m = self._crba(self.model, self.data, q).tolist()
+        for i, j in self._lower:
+            m[i][j] = m[j][i]
+        return m, self._nle(self.model, self.data, q, v).tolist()
 
     def potential(self, q: np.ndarray) -> float:
         return float(self._pin.computePotentialEnergy(self.model, self.data, q))
@@ -126,6 +138,9 @@ class PlanarTwoLink:
         g2 = self.g * self.m2 * self.c2 * c12
         g1 = self.g * (self.m1 * self.c1 + self.m2 * self.l1) * c1 + g2
         return np.array([-s * (2.0 * v[0] * v[1] + v[1] ** 2) + g1, s * v[0] ** 2 + g2])
+
+    def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[list[list[float]], list[float]]:
+        return self.mass_matrix(q).tolist(), self.bias(q, v).tolist()
 
     def potential(self, q: np.ndarray) -> float:
         s1, s12 = math.sin(q[0]), math.sin(q[0] + q[1])

@@ -290,10 +290,8 @@ class Plant:
         ns = self._substeps
         dt = duration / ns
         if n == 2 and free is self._all and self._fast_path:
-            ml, hl, acc, feff = self._substeps_2(tau, text, dt, ns)
+            self._substeps_2(tau, text, dt, ns)
             self.time += duration
-            self._acc = acc
-            self._tau_s = self._sensor_torque(ml, hl, acc, tau, feff, text, free)
             return
         acc = [0.0] * n
         feff = [0.0] * n
@@ -330,28 +328,24 @@ class Plant:
         self._acc = acc
         self._tau_s = self._sensor_torque(ml, hl, acc, tau, feff, text, free)
 
-    def _substeps_2(
-        self, tau: list[float], text: list[float], dt: float, ns: int
-    ) -> tuple[list[list[float]], list[float], list[float], list[float]]:
-        """Hot path: 2 free joints, same maths as the generic loop, fully unrolled."""
+    def _substeps_2(self, tau: list[float], text: list[float], dt: float, ns: int) -> None:
+        """Hot path: 2 free joints, same maths (same float operations) as the generic loop, unrolled."""
         q, v, qa, va = self._q, self._v, self._qa, self._va
-        mass, bias = self.links.mass_matrix, self.links.bias
+        terms = self.links.mass_and_bias
         (r00, r01), (r10, r11) = self._mrot
         g0, g1 = self._gamma
         fb0, fc0, fs0, ft0, pa0, pw0 = self._fric_tuples[0]
         fb1, fc1, fs1, ft1, pa1, pw1 = self._fric_tuples[1]
         inv_eps = 1.0 / self._eps
-        u0 = g0 * tau[0] + text[0]
-        u1 = g1 * tau[1] + text[1]
+        tau0, tau1 = tau
+        u0 = g0 * tau0 + text[0]
+        u1 = g1 * tau1 + text[1]
         tanh, exp, sin = math.tanh, math.exp, math.sin
         q0, q1 = q
         v0, v1 = v
-        ml: list[list[float]] = self._mrot
-        hl: list[float] = self._zeros
         a0 = a1 = f0 = f1 = d0 = d1 = 0.0
         for _ in range(ns):
-            ml = mass(qa).tolist()
-            hl = bias(qa, va).tolist()
+            ((l00, l01), (l10, l11)), (h0, h1) = terms(qa, va)
             # joint 0 friction and slope (see _friction_and_slope)
             s = tanh(v0 * inv_eps)
             e = fs0 * exp(-ft0 * v0 * v0)
@@ -365,12 +359,12 @@ class Plant:
             f1 = fb1 * v1 + c * s
             d1 = fb1 + c * (1.0 - s * s) * inv_eps - 2.0 * ft1 * v1 * e * s
             d1 = g1 * d1 if d1 > 0.0 else 0.0
-            b0 = u0 - g0 * f0 - hl[0]
-            b1 = u1 - g1 * f1 - hl[1]
-            m00 = ml[0][0] + r00 + dt * d0
-            m01 = ml[0][1] + r01
-            m10 = ml[1][0] + r10
-            m11 = ml[1][1] + r11 + dt * d1
+            b0 = u0 - g0 * f0 - h0
+            b1 = u1 - g1 * f1 - h1
+            m00 = l00 + r00 + dt * d0
+            m01 = l01 + r01
+            m10 = l10 + r10
+            m11 = l11 + r11 + dt * d1
             det = m00 * m11 - m01 * m10
             a0 = (m11 * b0 - m01 * b1) / det
             a1 = (m00 * b1 - m10 * b0) / det
@@ -383,8 +377,14 @@ class Plant:
             va[0] = v0
             va[1] = v1
         q[0], q[1], v[0], v[1] = q0, q1, v0, v1
-        feff = [f0 + dt * a0 * d0 / g0, f1 + dt * a1 * d1 / g1]
-        return ml, hl, [a0, a1], feff
+        self._acc = [a0, a1]
+        # _sensor_torque for two free joints, written out (0 + x keeps sum()'s signed-zero rule)
+        (w00, _), (w10, w11) = self._a
+        im0, im1 = self._im
+        wdot0 = 0 + w00 * a0
+        wdot1 = 0 + w10 * a0 + w11 * a1
+        self._tau_s = [g0 * (tau0 - (f0 + dt * a0 * d0 / g0) - im0 * wdot0),
+                       g1 * (tau1 - (f1 + dt * a1 * d1 / g1) - im1 * wdot1)]
 
     def _sensor_torque(
         self,

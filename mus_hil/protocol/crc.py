@@ -6,6 +6,8 @@ on the per-frame hot path, and the parameters must be pinned exactly.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 
 def _table(poly: int) -> tuple[int, ...]:
     table = []
@@ -30,3 +32,17 @@ def crc8_sae_j1850(data: bytes | bytearray) -> int:
 def command_crc(arbitration_id: int, payload: bytes | bytearray) -> int:
     """E2E CRC of a command: the COB-ID (little-endian, the data ID) then the payload bytes."""
     return crc8_sae_j1850(bytes((arbitration_id & 0xFF, arbitration_id >> 8)) + bytes(payload))
+
+
+def command_crc_function(arbitration_id: int) -> Callable[[bytes | bytearray], int]:
+    """`command_crc` for one COB-ID, with the CRC state after the two id bytes computed once."""
+    table = _TABLE
+    seed = table[table[0xFF ^ (arbitration_id & 0xFF)] ^ (arbitration_id >> 8)]
+
+    def crc(payload: bytes | bytearray) -> int:
+        state = seed
+        for byte in payload:
+            state = table[state ^ byte]
+        return state ^ 0xFF
+
+    return crc

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -12,9 +13,10 @@ from cantools.database import Database, Message
 
 from mus_hil.errors import CrcError, DlcError, ProtocolError, UnknownFrameError
 from mus_hil.protocol import definition as d
-from mus_hil.protocol.crc import command_crc
+from mus_hil.protocol.codec import FrameCodec, compile_codec
+from mus_hil.protocol.crc import command_crc_function
 from mus_hil.protocol.messages import (
-    Emcy, Frame, Heartbeat, JointCommand, JointState, JointStatus, Nmt, NmtCommand, Sync)
+    Decoded, Emcy, Frame, Heartbeat, JointCommand, JointState, JointStatus, Nmt, NmtCommand, Sync)
 
 DBC_NAME = "mus_joint.dbc"
 
@@ -65,23 +67,32 @@ class Protocol:
         self.database = database
         self.node_ids = tuple(node_ids)
         self.source = source
-        self._codecs: dict[tuple[str, int | None], Message] = {}
-        self._by_id: dict[int, tuple[str, int | None, Message]] = {}
+        self._codecs: dict[tuple[str, int | None], FrameCodec] = {}
+        self._by_id: dict[int, tuple[str, int | None, FrameCodec]] = {}
+        self._decoders: dict[int, Callable[[bytes], Decoded]] = {}
+        self._signal_codecs: dict[int, FrameCodec] = {}
         missing = []
         for spec in d.MESSAGES:
             for node_id in (self.node_ids if spec.per_node else (None,)):
                 name = d.message_name(spec, node_id)
-                codec = self._compile(name, spec, node_id, missing)
-                if codec is not None:
+                message = self._check(name, spec, node_id, missing)
+                if message is not None:
+                    codec = compile_codec(message, _ORDER[spec.name])
                     self._codecs[(spec.name, node_id)] = codec
                     self._by_id[codec.frame_id] = (spec.name, node_id, codec)
+                    self._decoders[codec.frame_id] = _typed_decoder(spec.name, node_id, codec)
         if missing:
             where = source.path if source else "the DBC"
             raise ProtocolError(f"{where} lacks what protocol v{d.PROTOCOL_VERSION} needs: "
                                 + "; ".join(missing[:4]) + (" ..." if len(missing) > 4 else ""))
-        self._command = {n: self._codecs[("JointCommand", n)] for n in self.node_ids}
+        self._command = {n: (self._codecs[("JointCommand", n)].encode, self._codecs[("JointCommand", n)].frame_id,
+                             command_crc_function(self._codecs[("JointCommand", n)].frame_id))
+                         for n in self.node_ids}
+        self._state = {n: self._codecs[("JointState", n)] for n in self.node_ids}
+        self._nmt = self._codecs[("NMT", None)]
+        self._sync = self._codecs[("SYNC", None)]
 
-    def _compile(self, name, spec, node_id, missing) -> Message | None:
+    def _check(self, name, spec, node_id, missing) -> Message | None:
         try:
             message = self.database.get_message_by_name(name)
         except KeyError:
@@ -99,6 +110,11 @@ class Protocol:
         if absent:
             missing.append(f"{name} lacks signal(s) {', '.join(absent)}")
             return None
+        extra = sorted(names - set(_ORDER[spec.name]))
+        if extra:
+            missing.append(f"{name} has signal(s) protocol v{d.PROTOCOL_VERSION} does not define: "
+                           f"{', '.join(extra)}")
+            return None
         return message
 
     @classmethod
@@ -112,42 +128,38 @@ class Protocol:
             raise ProtocolError(f"malformed DBC {source.path}: {first_line[:200]}") from None
         return cls(database, node_ids, source)
 
-    # ---- encoding (cantools, strict: an out-of-range value is an error, never clipped) ----
+    # ---- encoding (strict, cantools semantics: an out-of-range value is an error, never clipped) ----
     def nmt(self, command: NmtCommand, node_id: int = 0) -> Frame:
-        return self._encode(("NMT", None), {"Command": int(command), "NodeId": node_id})
+        return Frame(self._nmt.frame_id, self._nmt.encode(int(command), node_id))
 
     def sync(self, counter: int) -> Frame:
-        return self._encode(("SYNC", None), {"Counter": counter})
+        return Frame(self._sync.frame_id, self._sync.encode(counter))
 
     def command(self, node_id: int, torque: float, mode: int, counter: int) -> Frame:
         """RPDO1 with alive counter and CRC-8 (over the COB-ID and bytes 0..2)."""
-        message = self._command[node_id]
-        body = message.encode({"Torque": torque, "Mode": mode, "Counter": counter & 0xF, "CRC": 0},
-                              strict=True)[:3]
-        return Frame(message.frame_id, body + bytes((command_crc(message.frame_id, body),)))
+        encode, frame_id, crc = self._command[node_id]
+        body = encode(torque, mode, counter & 0xF, 0)[:3]
+        return Frame(frame_id, body + bytes((crc(body),)))
 
     def joint_state(self, state: JointState) -> Frame:
-        return self._encode(("JointState", state.node_id), {
-            "Position": state.position, "Velocity": state.velocity,
-            "JointTorque": state.joint_torque, "Counter": state.counter & 0xF, "Status": state.status})
+        codec = self._state[state.node_id]
+        return Frame(codec.frame_id, codec.encode(state.position, state.velocity, state.joint_torque,
+                                                  state.counter & 0xF, state.status))
 
     def joint_status(self, status: JointStatus) -> Frame:
-        return self._encode(("JointStatus", status.node_id), {
-            "MotorCurrent": status.motor_current, "Temperature": status.temperature,
-            "SupplyVoltage": status.supply_voltage, "FaultBits": status.fault_bits,
-            "ProtocolVersion": status.protocol_version})
+        return self._encode(("JointStatus", status.node_id), status.motor_current, status.temperature,
+                            status.supply_voltage, status.fault_bits, status.protocol_version)
 
     def heartbeat(self, node_id: int, state: int) -> Frame:
-        return self._encode(("Heartbeat", node_id), {"State": int(state)})
+        return self._encode(("Heartbeat", node_id), int(state))
 
     def emcy(self, emcy: Emcy) -> Frame:
-        return self._encode(("EMCY", emcy.node_id), {
-            "ErrorCode": emcy.error_code, "ErrorRegister": emcy.error_register,
-            "FaultCode": emcy.fault_code, "Detail": emcy.detail})
+        return self._encode(("EMCY", emcy.node_id), emcy.error_code, emcy.error_register, emcy.fault_code,
+                            emcy.detail)
 
-    def _encode(self, key: tuple[str, int | None], values: dict) -> Frame:
-        message = self._codecs[key]
-        return Frame(message.frame_id, message.encode(values, strict=True))
+    def _encode(self, key: tuple[str, int | None], *values) -> Frame:
+        codec = self._codecs[key]
+        return Frame(codec.frame_id, codec.encode(*values))
 
     # ---- decoding ------------------------------------------------------------------------
     def kind_of(self, arbitration_id: int) -> tuple[str, int | None] | None:
@@ -155,34 +167,59 @@ class Protocol:
         entry = self._by_id.get(arbitration_id)
         return (entry[0], entry[1]) if entry else None
 
-    def decode(self, arbitration_id: int, data: bytes):
+    def decode(self, arbitration_id: int, data: bytes) -> Decoded:
         """Frame -> typed value. Raises UnknownFrameError, DlcError or CrcError (all FrameError)."""
-        entry = self._by_id.get(arbitration_id)
-        if entry is None:
+        decoder = self._decoders.get(arbitration_id)
+        if decoder is None:
             raise UnknownFrameError(f"unknown id 0x{arbitration_id:03X}")
-        kind, node_id, message = entry
-        if len(data) != message.length:
-            raise DlcError(f"{message.name}: {len(data)} data bytes, expected {message.length}")
-        v = message.decode(data, decode_choices=False)
-        if kind == "JointState":
-            return JointState(node_id, v["Position"], v["Velocity"], v["JointTorque"],
-                              v["Counter"], v["Status"])
-        if kind == "JointCommand":
-            if v["CRC"] != command_crc(arbitration_id, data[:3]):
-                raise CrcError(f"{message.name}: CRC mismatch")
-            return JointCommand(node_id, v["Torque"], v["Mode"], v["Counter"])
-        if kind == "SYNC":
-            return Sync(v["Counter"])
-        if kind == "NMT":
-            return Nmt(v["Command"], v["NodeId"])
-        if kind == "Heartbeat":
-            return Heartbeat(node_id, v["State"])
-        if kind == "EMCY":
-            return Emcy(node_id, v["ErrorCode"], v["ErrorRegister"], v["FaultCode"], v["Detail"])
-        return JointStatus(node_id, v["MotorCurrent"], v["Temperature"], v["SupplyVoltage"],
-                           v["FaultBits"], v["ProtocolVersion"])
+        return decoder(data)
 
     def decode_signals(self, arbitration_id: int, data: bytes) -> tuple[str, dict[str, float]]:
-        """Message name and {signal: physical value} through cantools (for logs and tools)."""
-        message = self.database.get_message_by_frame_id(arbitration_id)
-        return message.name, message.decode(data, decode_choices=False)
+        """Message name and {signal: physical value} (for logs and tools); cantools' semantics."""
+        codec = self._signal_codecs.get(arbitration_id)
+        if codec is None:
+            message = self.database.get_message_by_frame_id(arbitration_id)
+            codec = compile_codec(message, [s.name for s in message.signals])
+            self._signal_codecs[arbitration_id] = codec
+        return codec.name, dict(zip(codec.signal_names, codec.decode(data)))
+
+
+def _typed_decoder(kind: str, node_id: int | None, codec: FrameCodec) -> Callable[[bytes], Decoded]:
+    """Payload -> typed value for one message, with the length (and for commands the CRC) checked."""
+    decode, length, name = codec.decode, codec.length, codec.name
+
+    def check_length(data: bytes) -> None:
+        raise DlcError(f"{name}: {len(data)} data bytes, expected {length}")
+
+    if kind == "JointState":
+        def joint_state(data: bytes) -> JointState:
+            if len(data) != length:
+                check_length(data)
+            return JointState(node_id, *decode(data))
+        return joint_state
+    if kind == "JointCommand":
+        crc = command_crc_function(codec.frame_id)
+
+        def joint_command(data: bytes) -> JointCommand:
+            if len(data) != length:
+                check_length(data)
+            torque, mode, counter, received_crc = decode(data)
+            if received_crc != crc(data[:3]):
+                raise CrcError(f"{name}: CRC mismatch")
+            return JointCommand(node_id, torque, mode, counter)
+        return joint_command
+    factory = {"SYNC": Sync, "NMT": Nmt}.get(kind)
+    if factory is None:
+        factory = {"Heartbeat": Heartbeat, "EMCY": Emcy, "JointStatus": JointStatus}[kind]
+
+        def per_node(data: bytes):
+            if len(data) != length:
+                check_length(data)
+            return factory(node_id, *decode(data))
+        return per_node
+
+    def broadcast(data: bytes):
+        if len(data) != length:
+            check_length(data)
+        return factory(*decode(data))
+    return broadcast
