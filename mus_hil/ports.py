@@ -51,14 +51,19 @@ class DirectLink:
 
     def send(self, frame: Frame) -> None:
         now = self.clock()
-        self.inbox.extend(self._stamp(self.node.handle(frame, now), now))
+        replies = self.node.handle(frame, now)
+        if replies:
+            self.inbox.extend(self._stamp(replies, now))
 
     def recv(self, timeout: float | None) -> Frame | None:
-        if not self.inbox:
+        inbox = self.inbox
+        if not inbox:
             now = self.clock()
-            self.inbox.extend(self._stamp(self.node.tick(now), now))
-        return self.inbox.popleft() if self.inbox else None
+            inbox.extend(self._stamp(self.node.tick(now), now))
+            if not inbox:
+                return None
+        return inbox.popleft()
 
     @staticmethod
     def _stamp(frames: list[Frame], now: float) -> list[Frame]:
-        return [f._replace(timestamp=now) for f in frames]
+        return [Frame(f[0], f[1], now) for f in frames]   # half the cost of NamedTuple._replace

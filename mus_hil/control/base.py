@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -44,21 +45,35 @@ class ModelCompensation:
 
     def __init__(self, modules: tuple[NominalModule, ...]) -> None:
         self.modules = modules
+        # Per joint, the numbers the two terms use, looked up once (the hot path runs at 1 kHz);
+        # the arithmetic below is friction_torque's and the sum()'s, operation for operation.
+        self._u1_terms = tuple(
+            (m.friction.viscous, m.friction.coulomb, m.friction.stribeck, m.friction.stribeck_shape,
+             m.friction.position_amplitude, m.friction.position_frequency, m.sign_velocity, m.input_gain,
+             m.gear_ratio) for m in modules)
+        self._u2_terms = tuple((m.rotor_inertia, tuple(enumerate(m.coupling))) for m in modules)
 
     def u1(self, measurement: Measurement, reference: Reference) -> list[float]:
         out = []
-        for i, m in enumerate(self.modules):
-            friction = friction_torque(m.friction, measurement.position[i], measurement.velocity[i],
-                                       m.sign_velocity)
-            out.append(friction + reference.acceleration[i] / m.input_gain
-                       + measurement.joint_torque[i] / m.gear_ratio)
+        exp, sin, tanh = math.exp, math.sin, math.tanh
+        for (viscous, coulomb, stribeck, shape, amplitude, frequency, sign_velocity, gain, gear), \
+                theta, theta_dot, acceleration, joint_torque in zip(
+                    self._u1_terms, measurement.position, measurement.velocity, reference.acceleration,
+                    measurement.joint_torque):
+            level = (coulomb + stribeck * exp(-shape * theta_dot * theta_dot)
+                     + amplitude * sin(frequency * theta))
+            friction = viscous * theta_dot + level * tanh(theta_dot / sign_velocity)
+            out.append(friction + acceleration / gain + joint_torque / gear)
         return out
 
     def u2(self, reference: Reference) -> list[float]:
+        acceleration = reference.acceleration
         out = []
-        for i, m in enumerate(self.modules):
-            out.append(m.rotor_inertia * sum(lam * reference.acceleration[k]
-                                             for k, lam in enumerate(m.coupling)))
+        for inertia, coupling in self._u2_terms:
+            total = 0
+            for k, lam in coupling:
+                total += lam * acceleration[k]
+            out.append(inertia * total)
         return out
 
 

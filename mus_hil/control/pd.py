@@ -31,5 +31,5 @@ class JtfPd:
         u3 = [-kp * (q - qd) - kd * (v - vd) for kp, kd, q, qd, v, vd in zip(
             self.kp, self.kd, measurement.position, reference.position,
             measurement.velocity, reference.velocity)]
-        torque = tuple(a + b + c for a, b, c in zip(u1, u2, u3))
+        torque = tuple([a + b + c for a, b, c in zip(u1, u2, u3)])
         return ControlOutput(torque, {"u1": u1, "u2": u2, "u3": u3})
