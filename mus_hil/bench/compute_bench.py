@@ -1,0 +1,75 @@
+"""Control-law step per cycle for every registered controller, and the plant step per cycle."""
+
+from __future__ import annotations
+
+import time
+
+from mus_hil.bench.timing import ratio
+from mus_hil.control import CONTROLLERS, make_controller
+from mus_hil.control.base import Measurement
+from mus_hil.protocol import Protocol
+from mus_hil.rig import RigConfig
+from mus_hil.runs import RunOptions, run_simulated
+from mus_hil.session import CycleRecord, SessionObserver
+from mus_hil.trajectory import Reference
+
+
+class _Inputs(SessionObserver):
+    """What a direct run fed its controller and sent to the plant, cycle by cycle."""
+
+    def __init__(self) -> None:
+        self.steps: list[tuple[float, Measurement, Reference]] = []
+        self.torques: list[tuple[float, ...]] = []
+
+    def on_cycle(self, record: CycleRecord) -> None:
+        self.steps.append((record.time, record.measurement, record.reference))
+        self.torques.append(record.torque)
+
+
+def record_inputs(rig: RigConfig, protocol: Protocol, duration: float) -> _Inputs:
+    """Inputs from a direct run with the JTF-PD law (the approach and some tracking)."""
+    inputs = _Inputs()
+    result = run_simulated(rig, protocol, RunOptions(controller="pd", mode="direct", duration=duration),
+                           observer=inputs)
+    if not result.completed:
+        raise RuntimeError(f"bench input run did not complete: {result.reason}")
+    return inputs
+
+
+def _time_law(name: str, rig: RigConfig, steps, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        law = make_controller(name, rig)        # fresh state: adaptive laws learn as they go
+        step = law.step
+        started = time.perf_counter()
+        for t, measurement, reference in steps:
+            step(t, measurement, reference)
+        best = min(best, (time.perf_counter() - started) / len(steps) * 1e6)
+    return best
+
+
+def bench_control(rig: RigConfig, inputs: _Inputs, repeats: int) -> dict[str, object]:
+    """µs per control-law step on a recorded run's measurements, vs the cycle period."""
+    period_us = rig.cycle_period * 1e6
+    step_us = {name: _time_law(name, rig, inputs.steps, repeats) for name in sorted(CONTROLLERS)}
+    return {"step_us": step_us, "step_reference": "cycle period", "step_reference_us": period_us,
+            "step_share_of_cycle": {name: ratio(us, period_us) for name, us in step_us.items()},
+            "step_cycles": len(inputs.steps)}
+
+
+def bench_plant(rig: RigConfig, protocol: Protocol, inputs: _Inputs, repeats: int) -> dict[str, object]:
+    """µs per plant step (one cycle: all substeps) under the recorded torques, vs the cycle period."""
+    from firmware_sim.arm import ArmSimulator  # noqa: PLC0415  (sim extra)
+
+    period = rig.cycle_period
+    best = float("inf")
+    for _ in range(repeats):
+        plant = ArmSimulator(rig, protocol).plant
+        step = plant.step
+        started = time.perf_counter()
+        for torque in inputs.torques:
+            step(torque, period)
+        best = min(best, (time.perf_counter() - started) / len(inputs.torques) * 1e6)
+    return {"plant_step_us": best, "plant_step_reference_us": period * 1e6,
+            "plant_step_share_of_cycle": ratio(best, period * 1e6),
+            "plant_substeps": plant.params.substeps}

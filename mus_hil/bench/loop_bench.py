@@ -1,0 +1,134 @@
+"""Lockstep cycle time over the direct link, the in-process virtual bus, the bridge and vcan."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from mus_hil.bench.timing import ratio
+from mus_hil.errors import MusHilError
+from mus_hil.protocol import Protocol
+from mus_hil.rig import RigConfig
+from mus_hil.runs import RunOptions, run_on_bus, run_simulated
+from mus_hil.session import CycleRecord, SessionObserver
+
+
+class CycleClock(SessionObserver):
+    """Wall time from the first cycle to the last: the loop alone, without start-up and stop."""
+
+    def __init__(self) -> None:
+        self.first: float | None = None
+        self.last = 0.0
+        self.cycles = 0
+
+    def on_cycle(self, record: CycleRecord) -> None:
+        now = time.perf_counter()
+        if self.first is None:
+            self.first = now
+        self.last = now
+        self.cycles += 1
+
+    def cycle_us(self) -> float:
+        if self.first is None or self.cycles < 2:
+            return float("nan")
+        return (self.last - self.first) / (self.cycles - 1) * 1e6
+
+
+@dataclass
+class LoopFigure:
+    cycle_us: float
+    cycles: int
+
+
+def _best(runs: list[LoopFigure]) -> LoopFigure:
+    return min(runs, key=lambda r: r.cycle_us)
+
+
+def lockstep_in_process(rig: RigConfig, protocol: Protocol, *, mode: str, duration: float, repeats: int,
+                        bus: str | None = None) -> LoopFigure:
+    runs = []
+    for _ in range(repeats):
+        clock = CycleClock()
+        result = run_simulated(rig, protocol, RunOptions(mode=mode, duration=duration, bus=bus), observer=clock)
+        if not result.completed:
+            raise MusHilError(f"bench: {mode} run over {bus or 'the direct link'} stopped: {result.reason}")
+        runs.append(LoopFigure(clock.cycle_us(), clock.cycles))
+    return _best(runs)
+
+
+def _repo_env() -> dict[str, str]:
+    """The child processes import this very checkout, whatever the working directory."""
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+class _Child:
+    """A helper process whose first stdout line tells it is ready; always stopped on exit."""
+
+    def __init__(self, args: list[str], ready_prefix: str, timeout: float = 30.0) -> None:
+        self.process = subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True, env=_repo_env())
+        self.line = self.process.stdout.readline().strip()
+        if not self.line.startswith(ready_prefix):
+            err = self.process.stderr.read() if self.process.poll() is not None else ""
+            self.close()
+            raise MusHilError(f"bench: {' '.join(args[:3])} did not start: {self.line!r} {err.strip()[:200]}")
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(5)
+        for stream in (self.process.stdout, self.process.stderr):
+            if stream:
+                stream.close()
+
+    def __enter__(self) -> "_Child":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _firmware_sim(bus: str, rig: RigConfig) -> _Child:
+    args = ["-m", "firmware_sim.cli", "--bus", bus, "--mode", "lockstep"]
+    if rig.path and Path(rig.path).is_file():
+        args += ["--rig", rig.path]
+    return _Child(args, "firmware-sim:")
+
+
+def lockstep_cross_process(rig: RigConfig, protocol: Protocol, bus: str, *, duration: float) -> LoopFigure:
+    """Controller here, firmware-sim in another process, on `bus`."""
+    with _firmware_sim(bus, rig):
+        clock = CycleClock()
+        result = run_on_bus(rig, protocol, RunOptions(mode="lockstep", duration=duration, bus=bus), observer=clock)
+        if not result.completed:
+            raise MusHilError(f"bench: lockstep run over {bus} stopped: {result.reason}")
+    return LoopFigure(clock.cycle_us(), clock.cycles)
+
+
+def lockstep_over_bridge(rig: RigConfig, protocol: Protocol, *, duration: float) -> LoopFigure:
+    with _Child(["-m", "mus_hil.cli", "bridge", "--port", "0"], "bus: ") as bridge:
+        return lockstep_cross_process(rig, protocol, bridge.line.removeprefix("bus: "), duration=duration)
+
+
+def vcan_present() -> bool:
+    return Path("/sys/class/net/vcan0").exists()
+
+
+def loop_figures(name: str, figure: LoopFigure | None, period: float, direct: LoopFigure | None) -> dict:
+    if figure is None:
+        return {f"{name}_cycle_us": None, f"{name}_x_realtime": None, f"{name}_vs_direct": None}
+    return {f"{name}_cycle_us": figure.cycle_us,
+            f"{name}_x_realtime": ratio(period * 1e6, figure.cycle_us),
+            f"{name}_vs_direct": ratio(figure.cycle_us, direct.cycle_us) if direct else None,
+            f"{name}_cycles": figure.cycles}
