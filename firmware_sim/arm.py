@@ -4,7 +4,12 @@ Reacts to frames and to time given by its runner (bus thread, or the in-memory d
 no I/O here. Cycle semantics (DESIGN §4): at SYNC k the plant is first integrated from t_(k-1)
 to t_k under the commands held since the previous SYNC (zero-order hold), then every module
 samples its sensors and sends JointState for t_k. In lockstep the interval is exactly one
-cycle period; in realtime it is the wall time elapsed, in whole cycles.
+cycle period. In realtime the plant follows the wall clock as a real arm would: before any
+controller frame is acted on (SYNC, command, NMT) it is integrated up to the frame's time on the
+bus (the runner passes it) under the torque applied until then, so the sample is the state at
+the SYNC, a command takes effect when it reached the bus, and a late controller leaves the arm
+under its last command for as long as it is late. Encoder velocity is over the time actually
+elapsed between samples.
 """
 
 from __future__ import annotations
@@ -25,6 +30,10 @@ from mus_hil.protocol import (
     Emcy, Frame, JointCommand, JointState, JointStatus, Nmt, NmtState, Protocol, Sync)
 from mus_hil.protocol.definition import PROTOCOL_VERSION
 from mus_hil.rig import RigConfig
+
+# Realtime: the longest stall replayed in one go, and the shortest step worth integrating.
+MAX_CATCH_UP_S = 1.0
+MIN_STEP_S = 1e-6
 
 # Saturation of the JointState signals (a real encoder/ADC saturates; strict encoding would not).
 _POSITION_RANGE = 83.88
@@ -70,6 +79,7 @@ class ArmSimulator:
         self.cycles = 0
         self._status_every = max(1, round(rig.firmware.status_period / self.period))
         self._wall_origin: float | None = None
+        self._last_sample_time: float | None = None
         self._last_heartbeat: float | None = None
         self._last_controller_frame: float | None = None
         self.counters: Counter[str] = Counter()
@@ -93,6 +103,8 @@ class ArmSimulator:
         except FrameError as exc:
             self.counters[exc.kind] += 1
             return []
+        if self.mode == "realtime" and isinstance(message, (Sync, JointCommand, Nmt)):
+            self._integrate_to_wall(now)
         if isinstance(message, Sync):
             self._last_controller_frame = now
             return self._on_sync(now)
@@ -133,8 +145,6 @@ class ArmSimulator:
     def _on_sync(self, now: float) -> list[Frame]:
         if self.mode == "lockstep":
             self._integrate(self.period)
-        else:
-            self._integrate_to_wall(now)
         self.cycles += 1
         return self._sample()
 
@@ -142,9 +152,7 @@ class ArmSimulator:
     def tick(self, now: float) -> list[Frame]:
         """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
         out: list[Frame] = []
-        if self.mode == "realtime":
-            self._integrate_to_wall(now)
-        elif self._last_controller_frame is not None \
+        if self.mode == "lockstep" and self._last_controller_frame is not None \
                 and now - self._last_controller_frame > self.rig.firmware.idle_watchdog:
             for module in self.modules.values():
                 if module.enabled and module.last_command_time is not None:
@@ -156,12 +164,20 @@ class ArmSimulator:
         return out
 
     def _integrate_to_wall(self, now: float) -> None:
+        """Realtime: integrate to `now` in steps of at most one period (the plant's substeps stay
+        fine after a stall); a stall beyond MAX_CATCH_UP_S is not replayed but counted."""
         if self._wall_origin is None:
             self._wall_origin = now
-        target = math.floor((now - self._wall_origin) / self.period + 1e-6) * self.period
-        steps = round((target - self.sim_time) / self.period)
-        for _ in range(max(0, min(steps, 1000))):
+        behind = (now - self._wall_origin) - self.sim_time
+        if behind > MAX_CATCH_UP_S:
+            self.counters["catch_up_dropped"] += 1
+            self._wall_origin += behind - MAX_CATCH_UP_S
+            behind = MAX_CATCH_UP_S
+        while behind >= self.period:
             self._integrate(self.period)
+            behind -= self.period
+        if behind > MIN_STEP_S:
+            self._integrate(behind)
 
     def _integrate(self, dt: float) -> None:
         torques = [self.modules[n].applied_torque() for n in self._order]
@@ -173,11 +189,16 @@ class ArmSimulator:
     # ---- sensing -----------------------------------------------------------------------------
     def _sample(self) -> list[Frame]:
         q, v, tau_s = self.plant.q, self.plant.v, self.plant.joint_torque()
+        elapsed = None          # lockstep: exactly one period
+        if self.mode == "realtime":
+            if self._last_sample_time is not None and self.sim_time - self._last_sample_time > MIN_STEP_S:
+                elapsed = self.sim_time - self._last_sample_time
+            self._last_sample_time = self.sim_time
         out: list[Frame] = []
         for i, node_id in enumerate(self._order):
             module = self.modules[node_id]
             out += self._emcy_frames(module.supervise(self.sim_time, float(q[i]), float(v[i])))
-            position, velocity = self.encoders[i].sample(float(q[i]))
+            position, velocity = self.encoders[i].sample(float(q[i]), elapsed)
             torque = self.torque_sensors[i].read(float(tau_s[i]))
             out.append(self.protocol.joint_state(JointState(
                 node_id, _clamp(position, _POSITION_RANGE), _clamp(velocity, _VELOCITY_RANGE),

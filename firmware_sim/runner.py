@@ -12,10 +12,11 @@ from mus_hil.ports import Port
 
 class SimRunner:
     def __init__(self, port: Port, arm: ArmSimulator, *, clock: Callable[[], float] = time.monotonic,
-                 tick_interval: float = 0.001) -> None:
+                 tick_interval: float = 0.001, epoch_clock: Callable[[], float] = time.time) -> None:
         self.port = port
         self.arm = arm
         self.clock = clock
+        self.epoch = epoch_clock            # the clock of the bus's frame time stamps
         self.tick_interval = tick_interval
         self.stop_event = threading.Event()
         self.frames_in = 0
@@ -32,12 +33,20 @@ class SimRunner:
                 now = self.clock()
                 if frame is not None:
                     self.frames_in += 1
-                    self._send(self.arm.handle(frame, now))
+                    self._send(self.arm.handle(frame, self._event_time(frame, now)))
                 if now >= next_tick:
                     self._send(self.arm.tick(now))
                     next_tick = now + self.tick_interval
         except BaseException as exc:  # reported by the owner; a sim thread must not die silently
             self.error = exc
+
+    def _event_time(self, frame, now: float) -> float:
+        """Realtime: when the frame was on the bus, on our clock (a real module reacts within
+        microseconds; this thread may get to it later). Lockstep: now."""
+        if self.arm.mode != "realtime" or not frame.timestamp:
+            return now
+        age = self.epoch() - frame.timestamp
+        return now - age if 0.0 < age < 1.0 else now
 
     def _send(self, frames) -> None:
         for frame in frames:

@@ -92,6 +92,24 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class RealtimeConfig:
+    """How `--mode realtime` keeps time and sets up the process (see mus_hil/realtime_setup.py)."""
+
+    sync: str = "auto"                  # auto | timer | periodic (python-can send_periodic)
+    spin: float = 0.0002                # timer: sleep until this long before the SYNC, then spin
+    feedback_deadline: float = 0.7      # fraction of the period to wait for every JointState
+    miss_tolerance: float = 0.01        # deadline misses above this fraction of cycles fail the run
+    priority: int = 80                  # SCHED_FIFO priority of the loop thread; 0 = normal scheduling
+    cpus: tuple[int, ...] = ()          # CPU affinity of the process; () = any CPU
+    lock_memory: bool = True            # mlockall(MCL_CURRENT | MCL_FUTURE)
+    gc: str = "disable"                 # off | freeze | disable: garbage collector during the loop
+
+
+SYNC_SOURCES = ("auto", "timer", "periodic")
+GC_POLICIES = ("off", "freeze", "disable")
+
+
+@dataclass(frozen=True)
 class RigConfig:
     name: str
     path: str
@@ -107,6 +125,7 @@ class RigConfig:
     safety: SafetyConfig
     modules: tuple[ModuleConfig, ...]
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
 
     @property
     def node_ids(self) -> tuple[int, ...]:
@@ -193,6 +212,7 @@ def parse_rig(text: str, path: Path | str = "<rig>") -> RigConfig:
         deadline_miss_limit=sf.integer("deadline_miss_limit", 50, min=1, max=100_000),
         max_tracking_error=sf.number("max_tracking_error_rad", 0.2, positive=True))
     sf.finish()
+    realtime = _realtime(top.table("realtime", {}))
 
     controller_raw = top.raw("controller", {})
     if not isinstance(controller_raw, dict) or not all(isinstance(v, dict) for v in controller_raw.values()):
@@ -201,7 +221,33 @@ def parse_rig(text: str, path: Path | str = "<rig>") -> RigConfig:
     return RigConfig(name=name, path=source, text=text, cycle_period=cycle_period, bus=bus,
                      seed=seed, links_urdf=links_urdf, gravity=gravity, initial_position=initial,
                      trajectory=trajectory, firmware=firmware, safety=safety, modules=modules,
-                     controller=dict(controller_raw))
+                     controller=dict(controller_raw), realtime=realtime)
+
+
+def _flag(t: TableReader, key: str, default: bool) -> bool:
+    value = t.raw(key, default)
+    if not isinstance(value, bool):
+        raise t.error(key, f"must be true or false, got {value!r}")
+    return value
+
+
+def _realtime(t: TableReader) -> RealtimeConfig:
+    d = RealtimeConfig()
+    cpus = t.raw("cpus", list(d.cpus))
+    if not isinstance(cpus, list) or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
+                                             for c in cpus):
+        raise t.error("cpus", f"must be a list of CPU numbers (integers >= 0), got {cpus!r}")
+    config = RealtimeConfig(
+        sync=t.string("sync", d.sync, choices=SYNC_SOURCES),
+        spin=t.number("spin_s", d.spin, min=0.0, max=0.01),
+        feedback_deadline=t.number("feedback_deadline", d.feedback_deadline, min=0.05, max=0.95),
+        miss_tolerance=t.number("miss_tolerance", d.miss_tolerance, min=0.0, max=1.0),
+        priority=t.integer("priority", d.priority, min=0, max=99),
+        cpus=tuple(cpus),
+        lock_memory=_flag(t, "lock_memory", d.lock_memory),
+        gc=t.string("gc", d.gc, choices=GC_POLICIES))
+    t.finish()
+    return config
 
 
 def _friction(t: TableReader) -> FrictionParams:

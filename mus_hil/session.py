@@ -1,8 +1,15 @@
 """The controller's run: start-up sequence, the cycle loop, and the one safe-stop path.
 
-Lockstep: send SYNC k, wait for every node's JointState of cycle k, compute, send commands, and
-go on at once (simulated time advances by one period per SYNC). Realtime: the same, but SYNC k is
-sent at wall time k·T on a drift-free schedule. The loop knows nothing about python-can: it talks
+Start-up: every node's heartbeat; a few SYNCs to sample every node before enabling it (no latched
+fault, same protocol version, inside its limits: mus_hil/node_checks.py); NMT start; every node
+OPERATIONAL. Cycles: SYNC k, every node's JointState of cycle k, compute, commands.
+
+Lockstep: the next SYNC goes out at once (simulated time advances one period per SYNC). Realtime:
+SYNC k is due at wall time start + k·T, from the drift-free timer or the kernel's periodic task
+(mus_hil/cycle_clock.py). A realtime cycle whose feedback misses its deadline holds the last
+command (resent, fresh alive counter); skipped slots, feedback misses and commands sent after the
+next SYNC are deadline misses; `safety.deadline_miss_limit` of them in a row stop the run safely.
+Every cycle is timed (mus_hil/timing.py). The loop knows nothing about python-can: it talks
 through a Port.
 """
 
@@ -15,13 +22,17 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from mus_hil.control.base import ControlLaw, ControlOutput, Measurement
-from mus_hil.errors import EXIT_STOPPED, FrameError, SafeStop
+from mus_hil.cycle_clock import DriftFreeTimer, SyncCounter, sync_counters
+from mus_hil.errors import EXIT_FAILED, EXIT_STOPPED, ConfigError, FrameError, SafeStop
 from mus_hil.metrics import TrackingMetrics
+from mus_hil.node_checks import node_problems, state_name
 from mus_hil.ports import Port
 from mus_hil.protocol import (
     CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, NmtCommand, NmtState, Protocol,
     StatusBit)
+from mus_hil.realtime_setup import gc_paused
 from mus_hil.rig import RigConfig
+from mus_hil.timing import NAN, CycleTiming, TimingStats
 from mus_hil.trajectory import Reference, RunReference, SineTrajectory
 
 
@@ -36,6 +47,7 @@ class CycleRecord:
     reference: Reference
     output: ControlOutput
     torque: tuple[float, ...]          # as sent, after saturation
+    timing: CycleTiming | None = None  # this cycle's time stamps (session clock)
 
 
 class SessionObserver:
@@ -54,6 +66,7 @@ class RunResult:
     metrics: TrackingMetrics
     counters: dict[str, int] = field(default_factory=dict)
     wall_time: float = 0.0
+    timing: dict[str, object] = field(default_factory=dict)
 
 
 class ControllerSession:
@@ -61,7 +74,8 @@ class ControllerSession:
                  mode: str = "lockstep", duration: float = 10.0,
                  observer: SessionObserver | None = None,
                  wall_clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep,
+                 epoch_clock: Callable[[], float] = time.time) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"unknown mode {mode!r}")
         self.port = port
@@ -73,11 +87,21 @@ class ControllerSession:
         self.observer = observer or SessionObserver()
         self.wall = wall_clock
         self.sleep = sleep
+        self.epoch = epoch_clock              # the clock of frame time stamps (python-can: time.time)
         self.node_ids = rig.node_ids
         self.period = rig.cycle_period
         self.counters: Counter[str] = Counter()
         self.metrics = TrackingMetrics(len(self.node_ids))
+        self.timing = TimingStats(self.period, rig.safety.deadline_miss_limit)
         self.stop_requested: str | None = None     # set from a signal handler
+        self.sync_source = self._choose_sync_source()
+        self._timer = DriftFreeTimer(self.period, wall_clock, sleep, spin=rig.realtime.spin)
+        self._sync_in = SyncCounter()
+        self._sync_id = protocol.sync(1).arbitration_id
+        self._pending_sync: Frame | None = None
+        self._sync_epoch = 0.0                  # this cycle's SYNC on the frame clock; 0 = unknown
+        self._periodic_task = None
+        self._lockstep_index = 0
         self._index = {n: i for i, n in enumerate(self.node_ids)}
         self._nmt_state: dict[int, int] = {}
         self._last_heard: dict[int, float] = {}
@@ -85,8 +109,25 @@ class ControllerSession:
         self._command_counter = 0
         self._sync_counter = 0
         self._states: list[JointState | None] = [None] * len(self.node_ids)
+        self._feedback_time = NAN
+        self._last_measurement: Measurement | None = None
         self._last_torque = tuple(0.0 for _ in self.node_ids)
+        self._commanded = False                 # no command sent yet: nothing to hold
+        self._running = False                   # nodes enabled: the cycle loop owns them
+        self.last_error: tuple[float, ...] = tuple(0.0 for _ in self.node_ids)
         self.cycles = 0
+
+    def _choose_sync_source(self) -> str:
+        if self.mode == "lockstep":
+            return "lockstep"
+        choice = self.rig.realtime.sync
+        can_periodic = callable(getattr(self.port, "start_periodic", None))
+        if choice == "auto":
+            return "periodic" if can_periodic and getattr(self.port, "periodic_in_kernel", False) else "timer"
+        if choice == "periodic" and not can_periodic:
+            raise ConfigError("[realtime] sync = \"periodic\" needs a python-can bus (send_periodic); "
+                              "this port has none")
+        return choice
 
     # ---- public ------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -94,7 +135,8 @@ class ControllerSession:
         started = self.wall()
         try:
             self._start_up()
-            self._cycle_loop()
+            with gc_paused(self.rig.realtime.gc if self.mode == "realtime" else "off"):
+                self._cycle_loop()
         except SafeStop as stop:
             self._safe_stop(stop.reason)
             return self._result(False, stop.reason, stop.exit_code, started)
@@ -102,7 +144,7 @@ class ControllerSession:
             self._safe_stop("internal error")
             raise
         self._safe_stop("run complete")
-        return self._result(True, "run complete", 0, started)
+        return self._finished(started)
 
     def request_stop(self, reason: str) -> None:
         self.stop_requested = reason
@@ -113,12 +155,34 @@ class ControllerSession:
         self._wait_for(lambda: all(n in self._nmt_state for n in self.node_ids), timeout,
                        lambda missing: f"no heartbeat from node(s) {missing} within {timeout:g} s",
                        lambda: [n for n in self.node_ids if n not in self._nmt_state])
-        self.observer.on_event("start", f"nodes {list(self.node_ids)} present; NMT start")
+        if self.sync_source == "periodic":
+            self._start_periodic_sync()
+        self._preflight(timeout)
+        self.observer.on_event("start", f"nodes {list(self.node_ids)} present and healthy; NMT start")
         self.port.send(self.protocol.nmt(NmtCommand.START, 0))
         self._wait_for(lambda: all(self._nmt_state.get(n) == NmtState.OPERATIONAL for n in self.node_ids),
                        timeout, lambda missing: f"node(s) {missing} did not enter OPERATIONAL "
                        f"within {timeout:g} s",
                        lambda: [n for n in self.node_ids if self._nmt_state.get(n) != NmtState.OPERATIONAL])
+        self._running = True
+
+    def _preflight(self, timeout: float) -> None:
+        """SYNC until every node has answered with JointState and JointStatus, then check them
+        all before any node is enabled (a faulted or foreign node must never get NMT start)."""
+        deadline = self.wall() + timeout
+        latest: dict[int, JointState] = {}
+        self._begin_phase()
+        while not all(n in latest and n in self._status for n in self.node_ids):
+            self._check_stop()
+            if self.wall() > deadline:
+                break
+            timing = self._begin_cycle()
+            self._receive_states(self._feedback_deadline(timing))
+            latest.update((s.node_id, s) for s in self._states if s is not None)
+        problems = [p for m in self.rig.modules
+                    for p in node_problems(m, latest.get(m.node_id), self._status.get(m.node_id))]
+        if problems:
+            raise SafeStop("start-up check failed: " + "; ".join(problems))
 
     def _wait_for(self, done, timeout, message, missing) -> None:
         deadline = self.wall() + timeout
@@ -136,74 +200,179 @@ class ControllerSession:
         reference_of: RunReference | None = None
         approach = self.rig.trajectory.approach_s
         total = round((approach + self.duration) / self.period)
-        next_sync = self.wall()
-        for cycle in range(total + 1):
+        limit = self.rig.safety.max_tracking_error
+        self._begin_phase()
+        while True:
             self._check_stop()
-            if self.mode == "realtime":
-                next_sync = self._wait_until(next_sync)
-            self._send_sync()
-            measurement = self._collect_feedback(cycle)
+            timing = self._begin_cycle()
+            cycle = timing.cycle
+            if cycle > total:
+                break
+            measurement = self._collect_feedback(timing)
+            if measurement is None:         # realtime feedback miss: hold the last command
+                if self._commanded:
+                    self._send_commands(self._last_torque, CommandMode.TORQUE)
+                timing.command = self.wall()
+                self._finish_cycle(timing)
+                continue
             t = cycle * self.period
             if reference_of is None:
                 reference_of = RunReference(SineTrajectory(self.rig.trajectory), measurement.position, approach)
             reference, tracking = reference_of(t)
             output = self.law.step(t, measurement, reference)
             torque = self._guard(output.torque)
+            timing.computed = self.wall()
             self._send_commands(torque, CommandMode.TORQUE)
-            error = [q - qd for q, qd in zip(measurement.position, reference.position)]
+            timing.command = self.wall()
+            error = tuple(q - qd for q, qd in zip(measurement.position, reference.position))
+            self.last_error = error
             if tracking:
                 self.metrics.add(error, torque)
             worst = max(abs(e) for e in error)
-            if worst > self.rig.safety.max_tracking_error:
+            if worst > limit:
                 raise SafeStop(f"tracking error {worst:.3g} rad exceeds the safety bound "
-                               f"{self.rig.safety.max_tracking_error:g} rad: controller diverging")
-            self.cycles = cycle + 1
-            self.observer.on_cycle(CycleRecord(cycle, t, tracking, measurement, reference, output, torque))
-            if self.mode == "realtime":
-                next_sync += self.period
+                               f"{limit:g} rad: controller diverging")
+            self._finish_cycle(timing)
+            self.observer.on_cycle(CycleRecord(cycle, t, tracking, measurement, reference, output, torque,
+                                               timing))
 
-    def _wait_until(self, when: float) -> float:
-        delay = when - self.wall()
-        if delay > 0:
-            self.sleep(delay)
-        elif -delay > self.period:
-            self.counters["late_cycles"] += 1
-        return when
+    def _finish_cycle(self, timing: CycleTiming) -> None:
+        """Account the cycle; too many deadline misses in a row stop the run."""
+        if self.mode == "realtime" and not timing.miss:
+            slot_start = timing.due if timing.due == timing.due else timing.sync
+            if timing.command > slot_start + self.period:
+                timing.miss = "overrun"
+        run = self.timing.record(timing)
+        self.cycles = self.timing.cycles
+        if self.mode == "realtime" and run >= self.timing.miss_limit:
+            raise SafeStop(f"{run} cycle deadlines missed in a row (limit {self.timing.miss_limit}; "
+                           f"last: {timing.miss or 'controller woke up late'})")
+
+    def _begin_phase(self) -> None:
+        """Restart cycle numbering (and the timer's grid) for the next phase of the run."""
+        self._lockstep_index = 0
+        self._sync_in.reset()
+        self._timer.start()
+
+    def _begin_cycle(self) -> CycleTiming:
+        """Start the next cycle: send SYNC (lockstep, timer) or wait for the next one (periodic)."""
+        if self.sync_source == "periodic":
+            return self._await_sync()
+        if self.sync_source == "timer":
+            slot = self._timer.next_slot()
+            index, due, skipped = slot.index, slot.due, slot.skipped
+        else:
+            index, due, skipped = self._lockstep_index, NAN, 0
+            self._lockstep_index += 1
+        if self.mode == "realtime":
+            self._sync_epoch = self.epoch()
+        self._send_sync()
+        return CycleTiming(index, due, self.wall(), NAN, NAN, NAN, skipped)
 
     def _send_sync(self) -> None:
         self._sync_counter = self._sync_counter % 240 + 1
         self.port.send(self.protocol.sync(self._sync_counter))
 
-    def _collect_feedback(self, cycle: int) -> Measurement:
+    def _await_sync(self) -> CycleTiming:
+        """The next SYNC from the periodic task. SYNCs already a period old when we read them
+        (a backlog after a stall) are skipped, not bursted through."""
+        skipped = 0
+        silence = max(20 * self.period, 0.05)
+        deadline = self.wall() + silence
+        while True:
+            frame, self._pending_sync = self._pending_sync, None
+            if frame is None:
+                remaining = deadline - self.wall()
+                if remaining <= 0:
+                    raise SafeStop(f"no SYNC on the bus for {silence * 1e3:.0f} ms: the periodic SYNC "
+                                   "task has stopped")
+                frame = self.port.recv(remaining)
+                if frame is None:
+                    continue
+                if frame.arbitration_id != self._sync_id:
+                    self._dispatch(frame)
+                    continue
+            seen = self.wall()
+            try:
+                counter = self.protocol.decode(frame.arbitration_id, frame.data).counter
+            except FrameError as exc:
+                self.counters[exc.kind] += 1
+                continue
+            advanced = self._sync_in.advance(counter)
+            if advanced is None:
+                self.counters["sync_repeated"] += 1
+                continue
+            index, lost = advanced
+            skipped += lost
+            if self._frame_age(frame) > self.period:
+                skipped += 1
+                continue
+            self._sync_epoch = frame.timestamp
+            return CycleTiming(index, NAN, seen, NAN, NAN, NAN, skipped)
+
+    def _is_stale(self, frame: Frame) -> bool:
+        """Realtime: a JointState stamped before this cycle's SYNC belongs to an earlier cycle."""
+        lead = self._sync_epoch - frame.timestamp
+        return 0.0 < lead < 10.0
+
+    def _frame_age(self, frame: Frame) -> float:
+        """How long ago the bus received the frame; 0 when its time stamps are not epoch-based."""
+        age = self.epoch() - frame.timestamp
+        return age if 0.0 < age < 10.0 else 0.0
+
+    def _start_periodic_sync(self) -> None:
+        frames = [self.protocol.sync(c) for c in sync_counters()]
+        self._periodic_task = self.port.start_periodic(frames, self.period)
+
+    def _stop_periodic_sync(self) -> None:
+        task, self._periodic_task = self._periodic_task, None
+        if task is not None:
+            task.stop()
+
+    def _feedback_deadline(self, timing: CycleTiming) -> float:
+        if self.mode == "lockstep":
+            return timing.sync + self.rig.safety.feedback_timeout
+        return timing.sync + self.period * self.rig.realtime.feedback_deadline
+
+    def _receive_states(self, deadline: float) -> bool:
+        """Fill self._states with this cycle's JointStates until `deadline`; True when all came."""
         states = self._states
         for i in range(len(states)):
             states[i] = None
-        timeout = self.rig.safety.feedback_timeout if self.mode == "lockstep" else self.period * 0.9
-        deadline = self.wall() + timeout
         pending = len(states)
         while pending:
             remaining = deadline - self.wall()
             if remaining <= 0:
-                missing = [str(n) for n, s in zip(self.node_ids, states) if s is None]
-                if self.mode == "realtime" and cycle > 0:
-                    self.counters["deadline_misses"] += 1
-                    if self.counters["deadline_misses"] >= self.rig.safety.deadline_miss_limit:
-                        raise SafeStop(f"no JointState from node(s) {', '.join(missing)}: "
-                                       f"{self.counters['deadline_misses']} feedback deadlines missed")
-                    break
-                raise SafeStop(f"no JointState from node(s) {', '.join(missing)} within "
-                               f"{timeout * 1e3:.0f} ms of SYNC (cycle {cycle})")
+                return False
             frame = self.port.recv(remaining)
             if frame is None:
                 continue
+            if self.sync_source == "periodic" and frame.arbitration_id == self._sync_id:
+                self._pending_sync = frame          # the next cycle began before this one's feedback
+                return False
             state = self._dispatch(frame)
             if state is not None:
+                if self._is_stale(frame):
+                    self.counters["stale_feedback"] += 1   # answers an earlier SYNC: arrived late
+                    continue
                 index = self._index[state.node_id]
                 if states[index] is None:
                     pending -= 1
                 states[index] = state
-        if any(s is None for s in states):   # realtime miss: hold the last measurement
-            return self._last_measurement
+        self._feedback_time = self.wall()
+        return True
+
+    def _collect_feedback(self, timing: CycleTiming) -> Measurement | None:
+        """This cycle's measurement; None when a realtime cycle missed its feedback deadline."""
+        if not self._receive_states(self._feedback_deadline(timing)):
+            missing = ", ".join(str(n) for n, s in zip(self.node_ids, self._states) if s is None)
+            if self.mode == "lockstep":
+                raise SafeStop(f"no JointState from node(s) {missing} within "
+                               f"{self.rig.safety.feedback_timeout * 1e3:.0f} ms of SYNC (cycle {timing.cycle})")
+            timing.miss = "feedback"
+            return None
+        timing.feedback = self._feedback_time
+        states = self._states
         for state in states:
             if state.status & StatusBit.FAULT:
                 raise SafeStop(f"node {state.node_id} reports a fault (status 0x{state.status:X})")
@@ -230,6 +399,7 @@ class ControllerSession:
         for node_id, value in zip(self.node_ids, torque):
             self.port.send(self.protocol.command(node_id, value, mode, self._command_counter))
         self._last_torque = tuple(torque)
+        self._commanded = True
 
     # ---- receive side ------------------------------------------------------------------
     def _dispatch(self, frame: Frame) -> JointState | None:
@@ -252,8 +422,12 @@ class ControllerSession:
         if isinstance(message, Heartbeat):
             self._nmt_state[node_id] = message.state
             self._last_heard[node_id] = self.wall()
-            if message.state == NmtState.BOOT_UP and self.cycles:
-                raise SafeStop(f"node {node_id} rebooted during the run")
+            if self._running:
+                if message.state == NmtState.BOOT_UP:
+                    raise SafeStop(f"node {node_id} rebooted during the run")
+                if message.state != NmtState.OPERATIONAL:
+                    raise SafeStop(f"node {node_id} left OPERATIONAL during the run "
+                                   f"(now {state_name(message.state)})")
         elif isinstance(message, Emcy):
             if message.error_code != 0:
                 raise SafeStop(f"node {node_id} EMCY 0x{message.error_code:04X} "
@@ -277,8 +451,11 @@ class ControllerSession:
 
     # ---- stopping ----------------------------------------------------------------------
     def _safe_stop(self, reason: str) -> None:
-        """Zero torque to every node, then NMT stop. Best effort: a dead bus must not hang us."""
+        """SYNC off, zero torque to every node, then NMT stop: the last frames we send.
+        Best effort: a dead bus must not hang us."""
+        self._running = False
         try:
+            self._stop_periodic_sync()
             self._send_commands(tuple(0.0 for _ in self.node_ids), CommandMode.IDLE)
             self.port.send(self.protocol.nmt(NmtCommand.STOP, 0))
         except Exception as exc:  # the bus may be the reason we are stopping
@@ -286,6 +463,18 @@ class ControllerSession:
             self.observer.on_event("safe_stop_failed", f"could not send safe-stop frames: {exc}")
         self.observer.on_event("stop", reason)
 
+    def _finished(self, started: float) -> RunResult:
+        """A run that went the distance: exit 0 unless realtime deadline misses exceed the tolerance."""
+        tolerance = self.rig.realtime.miss_tolerance
+        fraction = self.timing.miss_fraction()
+        if self.mode == "realtime" and fraction > tolerance:
+            return self._result(True, f"deadline misses in {fraction:.2%} of cycles exceed the tolerance "
+                                f"{tolerance:.2%} ({self.timing.deadline_misses} of "
+                                f"{self.timing.cycles + self.timing.skipped})", EXIT_FAILED, started)
+        return self._result(True, "run complete", 0, started)
+
     def _result(self, completed, reason, exit_code, started) -> RunResult:
+        timing = {"mode": self.mode, "sync_source": self.sync_source, **self.timing.as_dict(),
+                  "miss_tolerance": self.rig.realtime.miss_tolerance if self.mode == "realtime" else None}
         return RunResult(completed, reason, exit_code, self.cycles, self.metrics, dict(self.counters),
-                         self.wall() - started)
+                         self.wall() - started, timing)

@@ -36,6 +36,12 @@ def _open_buses() -> list[can.BusABC]:
     return [o for o in gc.get_objects() if isinstance(o, can.BusABC) and not getattr(o, "_is_shutdown", True)]
 
 
+@pytest.fixture(autouse=True, scope="session")
+def runs_dir_in_tmp(tmp_path_factory):
+    """demo/run put each run in a run directory: keep the tests' runs out of the checkout."""
+    os.environ["MUS_HIL_RUNS_DIR"] = str(tmp_path_factory.mktemp("runs"))
+
+
 @pytest.fixture(autouse=True)
 def no_leaks():
     """Fail a test that leaves a thread, a child process or an un-shut-down bus behind."""

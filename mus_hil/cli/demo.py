@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals, write_json
+from mus_hil.cli.operations import RunContext, add_operations_options, attach_status_line, finish
+from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals
 from mus_hil.cli.report_table import format_table, result_dict
 from mus_hil.runs import RunOptions, run_simulated
 
@@ -17,22 +18,27 @@ def register(subparsers) -> None:
                     "position error and RMS motor torque.")
     add_rig_options(parser)
     add_run_options(parser, modes=("lockstep", "realtime", "direct"), default_duration=20.0)
+    add_operations_options(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     rig, protocol = load_rig_and_protocol(args)
     options = RunOptions(controller=args.controller, mode=args.mode, duration=args.duration, bus=args.bus)
+    context = RunContext("demo")
+    context.set_up_process(args, rig)      # before the simulator thread starts: it inherits it
     holder = {}
 
     def hook(session):
         holder["session"] = session
+        context.make_run_dir(args, rig)
+        attach_status_line(session, args)
 
     with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None):
         result = run_simulated(rig, protocol, options, session_hook=hook)
     print(format_table(result, args.controller))
     data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
                        period=rig.cycle_period)
+    finish(args, context, data)
     print(data["verdict"])
-    write_json(args.json, data)
     return result.exit_code

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals, write_json
+from mus_hil.cli.operations import RunContext, add_operations_options, attach_status_line, finish
+from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals
 from mus_hil.cli.report_table import format_table, result_dict
 from mus_hil.runs import RunOptions, run_on_bus
 
@@ -16,6 +17,7 @@ def register(subparsers) -> None:
                     "tracks it for --duration seconds, then zero torque and NMT stop.")
     add_rig_options(parser)
     add_run_options(parser, modes=("lockstep", "realtime"), default_duration=20.0)
+    add_operations_options(parser)
     parser.add_argument("--allow-actuation", action="store_true",
                         help="required on a non-virtual bus: torque commands there move a real arm")
     parser.set_defaults(func=run)
@@ -25,12 +27,20 @@ def run(args: argparse.Namespace) -> int:
     rig, protocol = load_rig_and_protocol(args)
     options = RunOptions(controller=args.controller, mode=args.mode, duration=args.duration, bus=args.bus,
                          allow_actuation=args.allow_actuation)
+    context = RunContext("run")
     holder = {}
+
+    def hook(session):              # the bus is open and accepted: set up, then the session runs
+        holder["session"] = session
+        context.set_up_process(args, rig)
+        context.make_run_dir(args, rig)
+        attach_status_line(session, args)
+
     with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None):
-        result = run_on_bus(rig, protocol, options, session_hook=lambda s: holder.setdefault("session", s))
+        result = run_on_bus(rig, protocol, options, session_hook=hook)
     print(format_table(result, args.controller))
     data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
                        period=rig.cycle_period)
+    finish(args, context, data)
     print(data["verdict"])
-    write_json(args.json, data)
     return result.exit_code

@@ -1,0 +1,108 @@
+"""Where a realtime cycle's SYNC comes from.
+
+Two sources, picked by `[realtime] sync` in the rig file:
+
+- **timer** (every bus): the controller sends SYNC k itself at start + k·T, absolute deadlines
+  on the monotonic clock, so errors never accumulate (no drift). It sleeps until `spin` seconds
+  before the deadline and spins the rest: on this VM `time.sleep` wakes ~100 µs late at the
+  median and 0.3–0.75 ms late at the 99th percentile; with a 200 µs spin the median lateness is
+  0 and p99 40–90 µs, for ~20 % of one core (measured, see docs/deploy.md). When the controller
+  wakes up more than half a period late it does not burst SYNCs to catch up: it skips to the
+  next slot still ahead and counts the skipped slots as deadline misses, so the nodes' sampling
+  stays on the grid.
+- **periodic** (SocketCAN; `auto` picks it there): python-can's `send_periodic`, which on
+  SocketCAN is the kernel's broadcast manager (BCM), so SYNC timing does not depend on Python at
+  all. The SYNC counter (1..240) must still increment: the BCM cannot change a byte by itself and
+  python-can's `modifier_callback` would silently fall back to a Python thread, so the task is
+  given the whole sequence of 240 SYNC frames (counters 1..240) and the kernel cycles through
+  it, one frame per period. The controller then sees each SYNC on its own raw socket (the kernel
+  loops BCM frames back to other sockets) and runs the cycle from it; the counter tells it which
+  slot it is and how many SYNCs it missed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+SYNC_COUNTER_MAX = 240          # CiA 301 synchronous counter overflow value (DBC: 1..240)
+
+
+@dataclass(frozen=True, slots=True)
+class Slot:
+    index: int          # slot k since the timer's start: SYNC k is due at start + k·T
+    due: float          # scheduled time on the timer's clock
+    skipped: int        # slots given up since the previous one (we woke up too late for them)
+
+
+class DriftFreeTimer:
+    """SYNC slots at start + k·T on a monotonic clock: sleep to shortly before, then spin."""
+
+    def __init__(self, period: float, clock: Callable[[], float], sleep: Callable[[float], None],
+                 spin: float = 0.0, late_limit: float | None = None) -> None:
+        self.period = period
+        self.clock = clock
+        self.sleep = sleep
+        self.spin = spin
+        self.late_limit = period / 2 if late_limit is None else late_limit
+        self._origin = 0.0
+        self._next = 0
+
+    def start(self, now: float | None = None) -> None:
+        """Slot 0 is due at `now` (default: the clock's now)."""
+        self._origin = self.clock() if now is None else now
+        self._next = 0
+
+    def next_slot(self) -> Slot:
+        """Wait for the next slot's due time and return it (late slots are skipped, not bursted)."""
+        index = self._next
+        due = self._origin + index * self.period
+        now = self.clock()
+        skipped = 0
+        if now - due > self.late_limit:
+            ahead = math.floor((now - self._origin) / self.period) + 1
+            skipped = ahead - index
+            index = ahead
+            due = self._origin + index * self.period
+        self._wait_until(due)
+        self._next = index + 1
+        return Slot(index, due, skipped)
+
+    def _wait_until(self, due: float) -> None:
+        remaining = due - self.clock() - self.spin
+        if remaining > 0:
+            self.sleep(remaining)
+        if self.spin > 0:
+            while self.clock() < due:
+                pass
+
+
+class SyncCounter:
+    """Slot index from received SYNC counters (1..240, wrapping): a gap is SYNCs we never saw."""
+
+    def __init__(self) -> None:
+        self._last: int | None = None
+        self.index = -1
+
+    def reset(self) -> None:
+        self._last = None
+        self.index = -1
+
+    def advance(self, counter: int) -> tuple[int, int] | None:
+        """(slot index, SYNCs missed before this one) for a received SYNC counter; None for a
+        repeat of the previous counter (a duplicated frame, not 240 lost SYNCs)."""
+        if self._last is None or not 1 <= counter <= SYNC_COUNTER_MAX:
+            step = 1
+        else:
+            step = (counter - self._last) % SYNC_COUNTER_MAX
+            if step == 0:
+                return None
+        self._last = counter
+        self.index += step
+        return self.index, step - 1
+
+
+def sync_counters() -> range:
+    """The counter values of one full SYNC sequence, in order."""
+    return range(1, SYNC_COUNTER_MAX + 1)
