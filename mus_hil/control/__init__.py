@@ -14,8 +14,24 @@ def _pd(rig: RigConfig) -> ControlLaw:
     return JtfPd.from_rig(rig)
 
 
+def _acd(rig: RigConfig) -> ControlLaw:
+    from mus_hil.control.acd import make_acd  # noqa: PLC0415
+    return make_acd(rig)
+
+
+def _nzs(rig: RigConfig) -> ControlLaw:
+    from mus_hil.control.nzs import make_nzs  # noqa: PLC0415
+    return make_nzs(rig)
+
+
+def _oracle(rig: RigConfig) -> ControlLaw:
+    from mus_hil.control.oracle import ComputedTorqueOracle  # noqa: PLC0415
+    return ComputedTorqueOracle.from_rig(rig)
+
+
 # name -> factory(rig). The paper's controllers register here too.
-CONTROLLERS: dict[str, Callable[[RigConfig], ControlLaw]] = {"pd": _pd}
+CONTROLLERS: dict[str, Callable[[RigConfig], ControlLaw]] = {
+    "pd": _pd, "acd": _acd, "nzs": _nzs, "oracle": _oracle}
 
 
 def make_controller(name: str, rig: RigConfig) -> ControlLaw:

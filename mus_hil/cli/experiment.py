@@ -1,0 +1,167 @@
+"""`mus-hil experiment table1|robustness`: the paper's comparison on the simulated rig."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from mus_hil.cli.options import add_rig_options, positive_float, write_json
+from mus_hil.control import CONTROLLERS
+from mus_hil.control.critic_settings import CRITIC_INPUTS, ZDOT_SOURCES
+from mus_hil.errors import ConfigError
+from mus_hil.experiments import robustness, table1
+from mus_hil.experiments.cases import default_jobs, resolve, run_all
+from mus_hil.rig import load_rig
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "experiment", help="reproduce the paper's Table 1 and figures; robustness cases",
+        description="Every controller on the same simulated rig, trajectory, seed and duration.")
+    sub = parser.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
+    t1 = sub.add_parser("table1", help="RMS error and torque of every controller (the paper's Table 1)")
+    _common(t1, default_duration=20.0)
+    t1.add_argument("--plots", type=_path, default=None, help="write PNG figures (paper Figs 3-8) to this directory")
+    t1.set_defaults(func=run_table1)
+    rb = sub.add_parser("robustness", help="each controller under friction, payload, noise, collision, frame loss")
+    _common(rb, default_duration=20.0)
+    rb.add_argument("--cases", default=",".join(robustness.CASES),
+                    help=f"comma-separated cases (default: all: {','.join(robustness.CASES)})")
+    rb.set_defaults(func=run_robustness)
+
+
+def _path(text: str):
+    from pathlib import Path  # noqa: PLC0415
+    return Path(text)
+
+
+def _common(parser: argparse.ArgumentParser, *, default_duration: float) -> None:
+    add_rig_options(parser)
+    parser.add_argument("--controllers", default="nzs,acd,pd,oracle",
+                        help="comma-separated controllers (default: nzs,acd,pd,oracle)")
+    parser.add_argument("--mode", default="direct", choices=("direct", "lockstep"),
+                        help="direct (in memory) or lockstep over the virtual bus; same numbers (default: direct)")
+    parser.add_argument("--duration", type=positive_float, default=default_duration,
+                        help=f"tracking time in seconds (default: {default_duration:g})")
+    parser.add_argument("--seed", type=_seed, default=None, help="sensor-noise seed (default: the rig's)")
+    parser.add_argument("--critic-input", choices=CRITIC_INPUTS, default=None,
+                        help="critic input of acd and nzs: filtered s = Ė + λE, or the paper's velocity "
+                             "error Ė (default: the rig's, filtered)")
+    parser.add_argument("--zdot", choices=ZDOT_SOURCES, default=None,
+                        help="ż in the critic's Hamiltonian: nominal-model prediction or measured (default: model)")
+    parser.add_argument("--learning-rate", type=_non_negative, default=None,
+                        help="critic learning rate of acd and nzs (default: the rig's, 0.82)")
+    parser.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes (default: 2)")
+    parser.add_argument("--json", type=_path, default=None, help="write the results as JSON to this file")
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0: {text!r}")
+    return value
+
+
+def _controllers(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if not names or unknown:
+        raise ConfigError(f"--controllers: unknown controller {unknown[0] if unknown else text!r}; "
+                          f"choose from {', '.join(CONTROLLERS)}")
+    return names
+
+
+def _controller_settings(args) -> dict:
+    values = {}
+    if args.critic_input is not None:
+        values["critic_input"] = args.critic_input
+    if args.zdot is not None:
+        values["zdot"] = args.zdot
+    if args.learning_rate is not None:
+        values["learning_rate"] = args.learning_rate
+    return {"acd": dict(values), "nzs": dict(values)} if values else {}
+
+
+def _prepare(args):
+    try:
+        import firmware_sim.arm  # noqa: F401, PLC0415
+    except ModuleNotFoundError as exc:
+        raise ConfigError(f"experiments run the simulator, which needs the sim extra "
+                          f"(pip install 'mus-hil[sim]'): {exc}") from None
+    if args.jobs < 1:
+        raise ConfigError("--jobs must be >= 1")
+    rig = load_rig(args.rig)
+    from mus_hil.protocol import Protocol  # noqa: PLC0415
+    Protocol.load(args.dbc, rig.node_ids)          # bad DBC: one clear error here, not in a worker
+    controllers = _controllers(args.controllers)
+    settings = _controller_settings(args)
+    from mus_hil.experiments.cases import RunSpec, prepare_rig  # noqa: PLC0415
+    for name in controllers:                        # bad controller settings: fail before any run
+        CONTROLLERS[name](prepare_rig(RunSpec(name, rig_path=resolve(args.rig), controller_settings=settings)))
+    seed = args.seed if args.seed is not None else rig.seed
+    return rig, controllers, settings, seed
+
+
+def _progress(done: int, total: int, spec, result: dict) -> None:
+    status = "ok" if result["completed"] else f"STOPPED ({result['reason']})"
+    print(f"[{done}/{total}] {spec.case} / {spec.controller}: {status}, {result['wall_time_s']:.1f} s",
+          file=sys.stderr, flush=True)
+
+
+def run_table1(args: argparse.Namespace) -> int:
+    rig, controllers, settings, seed = _prepare(args)
+    started = time.monotonic()
+    specs = table1.table1_specs(controllers, mode=args.mode, duration=args.duration, seed=seed,
+                                rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
+                                controller_settings=settings)
+    results = run_all(specs, args.jobs, _progress)
+    data = table1.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
+                            controller_settings=settings)
+    print(table1.format_table(data))
+    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    if args.plots is not None:
+        from mus_hil.experiments.plots import write_plots  # noqa: PLC0415
+        files = write_plots({r["controller"]: r for r in results}, args.plots)
+        data["plots"] = files
+        print(f"plots: {len(files)} PNG files in {args.plots}", file=sys.stderr)
+    write_json(args.json, data)
+    return 0 if all(r["completed"] for r in results) else 1
+
+
+def run_robustness(args: argparse.Namespace) -> int:
+    rig, controllers, settings, seed = _prepare(args)
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [c for c in cases if c not in robustness.CASES]
+    if not cases or unknown:
+        raise ConfigError(f"--cases: unknown case {unknown[0] if unknown else args.cases!r}; "
+                          f"choose from {', '.join(robustness.CASES)}")
+    started = time.monotonic()
+    specs = robustness.robustness_specs(controllers, cases, mode=args.mode, duration=args.duration, seed=seed,
+                                        rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
+                                        controller_settings=settings)
+    results = run_all(specs, args.jobs, _progress)
+    data = robustness.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
+                                controller_settings=settings)
+    print(robustness.format_table(data))
+    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    write_json(args.json, data)
+    return 0
+
+
+def dumps(data: dict) -> str:
+    return json.dumps(data, indent=2)

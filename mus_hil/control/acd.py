@@ -1,0 +1,47 @@
+"""acd: the cooperative-game adaptive critic of the paper (eq. 38).
+
+One joint cost for all modules (every module a player of one cooperative game) and one shared
+critic V̂(z) = Ŵᵀσ(z) over the global error vector:
+
+    û_i3 = −½ R_i⁻¹ g_i ∂V̂/∂z_i          (paper 29)
+    ψ̂    = −½ P⁻¹ ∇V̂                     (paper 30: the coupled strategy, not applied to the plant)
+    utility = zᵀQz + û3ᵀRû3 + ψ̂ᵀPψ̂      (paper 10)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mus_hil.control.critic_law import CriticLaw
+from mus_hil.control.critic_settings import CriticSettings, read_critic_settings
+from mus_hil.rig import RigConfig
+
+
+class CooperativeGame:
+    """One critic; every module's control follows from the same value function."""
+
+    kind = "cooperative"
+
+    def __init__(self, g: np.ndarray, settings: CriticSettings) -> None:
+        self.g = g
+        self.q, self.r, self.p = settings.q, settings.r, settings.p
+        self.critics = 1
+        self._u_gain = -0.5 * g / self.r
+        self._psi_gain = -0.5 / self.p
+
+    def policy(self, gradients: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(û3, ψ̂) from the critic gradients, shape (1, n)."""
+        grad = gradients[0]
+        return self._u_gain * grad, self._psi_gain * grad
+
+    def utilities(self, z: np.ndarray, u: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        return np.array([z @ (self.q * z) + u @ (self.r * u) + psi @ (self.p * psi)])
+
+    def model_zdot(self, u: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """ż predicted by the nominal model once u1 and u2 have cancelled the known dynamics."""
+        return self.g * u + psi
+
+
+def make_acd(rig: RigConfig) -> CriticLaw:
+    settings = read_critic_settings(rig, "acd")
+    return CriticLaw.build("acd", rig, settings, CooperativeGame)

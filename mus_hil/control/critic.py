@@ -1,0 +1,73 @@
+"""The critic network of the paper (eq. 27-36): V̂(z) = Ŵᵀσ(z) with Gaussian units. Pure numpy.
+
+σ_j(z) = exp(−Σ_i (z_i − c_ji)² / l_i)       (paper §4.1: a 2-3-1 network, l = 1.28)
+∂σ_j/∂z_i = −2 (z_i − c_ji) / l_i · σ_j(z)
+
+The Hamiltonian residual (paper 31) at one sample, with ż the error-state derivative:
+
+    e_J = zᵀQz + uᵀRu + ψᵀPψ + ∇V̂ᵀ ż
+
+and the gradient step on E_J = ½ e_J² (paper 35), normalised as is usual for ACD critics:
+
+    ΔŴ = −α dt · φ e_J / (1 + φᵀφ)²,    φ = ∇σ(z) ż  (= ∂e_J/∂Ŵ at the critic's own policy,
+                                                        by the envelope theorem: ∂H/∂u = 0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class GaussianBasis:
+    """m Gaussian units over an n-dimensional input: centres (m, n), widths l (n,)."""
+
+    centres: np.ndarray
+    widths: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.centres.ndim != 2 or self.widths.shape != (self.centres.shape[1],):
+            raise ValueError("centres must be (m, n) and widths (n,)")
+        if np.any(self.widths <= 0):
+            raise ValueError("widths must be > 0")
+
+    @property
+    def units(self) -> int:
+        return self.centres.shape[0]
+
+    @property
+    def inputs(self) -> int:
+        return self.centres.shape[1]
+
+    def activations(self, z: np.ndarray) -> np.ndarray:
+        d = z - self.centres
+        return np.exp(-np.sum(d * d / self.widths, axis=1))
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        """∇σ(z): row j is ∂σ_j/∂z, shape (m, n)."""
+        d = z - self.centres
+        s = np.exp(-np.sum(d * d / self.widths, axis=1))
+        return (-2.0 / self.widths) * d * s[:, None]
+
+
+def value(basis: GaussianBasis, weights: np.ndarray, z: np.ndarray) -> float:
+    return float(weights @ basis.activations(z))
+
+
+def value_gradient(basis: GaussianBasis, weights: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """∇V̂(z) = ∇σ(z)ᵀ Ŵ, shape (n,)."""
+    return basis.jacobian(z).T @ weights
+
+
+def hamiltonian_residual(utility: float, gradient: np.ndarray, zdot: np.ndarray) -> float:
+    """e_J = utility + ∇V̂ᵀ ż (utility = zᵀQz + uᵀRu + ψᵀPψ, evaluated by the caller)."""
+    return float(utility + gradient @ zdot)
+
+
+def normalised_step(regressor: np.ndarray, residual: float, rate: float, dt: float,
+                    normalise: bool = True) -> np.ndarray:
+    """ΔŴ for one sample: −α dt φ e_J / (1 + φᵀφ)²; plain gradient −α dt φ e_J if not normalise."""
+    scale = (1.0 + float(regressor @ regressor)) ** 2 if normalise else 1.0
+    return (-rate * dt * residual / scale) * regressor

@@ -1,0 +1,115 @@
+"""The online adaptive-critic control law shared by acd and nzs; the game decides the rest.
+
+u_i = u_i1 + u_i2 + û_i3 (paper 38). u1 and u2 are ModelCompensation's (friction, inertia
+feed-forward, measured joint torque / γ; coupling from the other joints' desired accelerations).
+With the filtered critic input z = Ė + λE, u1's inertia feed-forward uses the reference
+acceleration ẍ_r = ẍ_d − λĖ, so that under the nominal model ż = g∘û3 + ψ exactly, which is the
+error model the critic's Hamiltonian assumes; with the paper's velocity input λ = 0 and u1 is
+the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mus_hil.control.base import ControlOutput, Measurement, ModelCompensation, nominal_modules
+from mus_hil.control.critic import GaussianBasis
+from mus_hil.control.critic_settings import CriticSettings
+from mus_hil.control.policy_iteration import PolicyIterationResult, policy_iteration, sample_states
+from mus_hil.errors import ConfigError, SafeStop
+from mus_hil.rig import RigConfig
+from mus_hil.trajectory import Reference
+
+
+class CriticDiverged(SafeStop):
+    """The critic weights left their bound or became non-finite: stop before the torque does."""
+
+
+class CriticLaw:
+    def __init__(self, name: str, compensation: ModelCompensation, game, basis: GaussianBasis,
+                 settings: CriticSettings, dt: float, initial_weights: np.ndarray,
+                 initialisation: PolicyIterationResult | None = None) -> None:
+        self.name = name
+        self.compensation = compensation
+        self.game = game
+        self.basis = basis
+        self.settings = settings
+        self.dt = dt
+        self.weights = np.array(initial_weights, dtype=float)
+        self.initial_weights = self.weights.copy()
+        self.initialisation = initialisation
+        self.g = game.g
+        self.lam = settings.lambdas
+        self.rate = settings.learning_rate
+        self._measured = settings.zdot == "measured"
+        self._tau = settings.derivative_time_constant
+        self._z_prev: np.ndarray | None = None
+        self._zdot_filtered = np.zeros(len(self.g))
+
+    @classmethod
+    def build(cls, name: str, rig: RigConfig, settings: CriticSettings, game_cls) -> "CriticLaw":
+        modules = nominal_modules(rig)
+        n = len(modules)
+        if settings.centres.shape[1] != n:
+            raise ConfigError(f"{rig.path}: controller.{name}.centres must have {n} coordinates each")
+        g = np.array([m.input_gain for m in modules])
+        game = game_cls(g, settings)
+        basis = GaussianBasis(settings.centres, settings.widths)
+        result = None
+        weights = np.zeros((game.critics, basis.units))
+        if settings.initialisation == "policy_iteration":
+            samples = sample_states(n, settings.pi_radius, settings.pi_grid)
+            result = policy_iteration(game, basis, samples, settings.pi_initial_gain,
+                                      settings.pi_iterations, settings.pi_tolerance)
+            weights = result.weights
+        return cls(name, ModelCompensation(modules), game, basis, settings, rig.cycle_period, weights, result)
+
+    # ---- the law ---------------------------------------------------------------------------
+    def error_state(self, measurement: Measurement, reference: Reference) -> tuple[np.ndarray, np.ndarray]:
+        """(Ė, z): velocity error and the critic input."""
+        e = np.subtract(measurement.position, reference.position)
+        edot = np.subtract(measurement.velocity, reference.velocity)
+        return edot, edot + self.lam * e
+
+    def step(self, t: float, measurement: Measurement, reference: Reference) -> ControlOutput:
+        edot, z = self.error_state(measurement, reference)
+        u1 = np.add(self.compensation.u1(measurement, reference), -self.lam * edot / self.g)
+        u2 = np.array(self.compensation.u2(reference))
+        jac = self.basis.jacobian(z)
+        gradients = self.weights @ jac                                  # (critics, n)
+        u3, psi = self.game.policy(gradients)
+        torque = u1 + u2 + u3
+        residual = self._learn(z, jac, gradients, u3, psi)
+        return ControlOutput(tuple(torque.tolist()), {
+            "u1": u1.tolist(), "u2": u2.tolist(), "u3": u3.tolist(), "critic_input": z.tolist(),
+            "critic_weights": self.weights.ravel().tolist(), "hamiltonian_residual": residual})
+
+    def _zdot(self, z: np.ndarray, u3: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        if not self._measured:
+            return self.game.model_zdot(u3, psi)
+        if self._z_prev is not None:
+            raw = (z - self._z_prev) / self.dt
+            self._zdot_filtered += (self.dt / (self._tau + self.dt)) * (raw - self._zdot_filtered)
+        self._z_prev = z
+        return self._zdot_filtered
+
+    def _learn(self, z, jac, gradients, u3, psi) -> list[float]:
+        """One gradient step on E_J = ½ e_J² per critic (paper 35); returns e_J."""
+        zdot = self._zdot(z, u3, psi)
+        residual = self.game.utilities(z, u3, psi) + gradients @ zdot   # (critics,)
+        if self.rate > 0.0:
+            phi = jac @ zdot                                            # (m,)
+            scale = (1.0 + float(phi @ phi)) ** 2 if self.settings.normalise else 1.0
+            self.weights -= (self.rate * self.dt / scale) * np.outer(residual, phi)
+            self._check_weights()
+        return residual.tolist()
+
+    def _check_weights(self) -> None:
+        norm = float(np.linalg.norm(self.weights))
+        limit = self.settings.max_weight_norm
+        if not math.isfinite(norm) or norm > limit:
+            raise CriticDiverged(
+                f"{self.name} critic weights diverged: |W| = {norm:.3g} exceeds max_weight_norm "
+                f"{limit:g} (learning rate {self.rate:g}); stopped before the torque follows")

@@ -1,0 +1,78 @@
+"""oracle: computed torque with the exact plant model, the best achievable on this plant.
+
+It reads the rig's [module.truth] and the links URDF (what the simulator integrates), so it
+exists only for simulated rigs. With M_tot = M_L + Σ I_m,i a_i a_iᵀ and h from the links
+(firmware_sim.plant), the plant is M_tot θ̈ = γ∘(τ − F) + τ_ext − h, hence
+
+    a = θ̈_d − K_d Ė − K_p E,     τ = F(θ, θ̇) + (M_tot(θ) a + h(θ, θ̇)) / γ.
+
+It does not know τ_ext (a collision) nor the robustness experiments' departures from the truth.
+The joint torque sensor is not used: the model needs no measurement of the link dynamics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mus_hil.config_reader import TableReader
+from mus_hil.control.base import ControlOutput, Measurement
+from mus_hil.errors import ConfigError
+from mus_hil.model import friction_torque
+from mus_hil.rig import RigConfig
+from mus_hil.trajectory import Reference
+
+
+class ComputedTorqueOracle:
+    name = "oracle"
+
+    def __init__(self, links, rotor_mass: np.ndarray, gear: np.ndarray, frictions, sign_velocity: float,
+                 kp: np.ndarray, kd: np.ndarray) -> None:
+        self.links = links
+        self.rotor_mass = rotor_mass
+        self.gear = gear
+        self.frictions = frictions
+        self.sign_velocity = sign_velocity
+        self.kp = kp
+        self.kd = kd
+
+    @classmethod
+    def from_rig(cls, rig: RigConfig) -> "ComputedTorqueOracle":
+        n = len(rig.modules)
+        t = TableReader(rig.controller_section("oracle"), "controller.oracle", rig.path)
+        omega = np.array(t.numbers("natural_frequency_rad_s", n, (100.0,) * n, positive=True))
+        zeta = np.array(t.numbers("damping_ratio", n, (1.0,) * n, positive=True))
+        t.finish()
+        if any(m.truth is None for m in rig.modules) or rig.links_urdf is None:
+            raise ConfigError(f"{rig.path}: the oracle needs [module.truth] for every module and "
+                              "rig.links_urdf: it exists only for simulated rigs")
+        try:
+            from firmware_sim.link_dynamics import PinocchioLinks  # noqa: PLC0415
+            from firmware_sim.plant import PlantParams, coupling_matrices  # noqa: PLC0415
+        except ModuleNotFoundError as exc:
+            raise ConfigError(f"the oracle needs the sim extra (pip install 'mus-hil[sim]'): {exc}") from None
+        try:
+            links = PinocchioLinks.from_urdf(rig.links_urdf, gravity=rig.gravity)
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError on a bad URDF
+            raise ConfigError(f"cannot load links URDF {rig.links_urdf}: {str(exc).splitlines()[0][:200]}") from None
+        truths = [m.truth for m in rig.modules]
+        gear = np.array([m.gear_ratio for m in truths])
+        lam, _ = coupling_matrices(truths)
+        a = np.diag(gear)
+        for i in range(n):
+            a[i, :i] = lam[:i, i]
+        rotor_mass = a.T @ np.diag([m.rotor_inertia for m in truths]) @ a
+        return cls(links, rotor_mass, gear, [m.friction for m in truths], PlantParams(()).sign_velocity,
+                   omega * omega, 2.0 * zeta * omega)
+
+    def step(self, t: float, measurement: Measurement, reference: Reference) -> ControlOutput:
+        q = np.array(measurement.position)
+        v = np.array(measurement.velocity)
+        e = q - np.array(reference.position)
+        edot = v - np.array(reference.velocity)
+        a = np.array(reference.acceleration) - self.kd * edot - self.kp * e
+        joint = (self.links.mass_matrix(q) + self.rotor_mass) @ a + self.links.bias(q, v)
+        friction = np.array([friction_torque(f, q[i], v[i], self.sign_velocity)
+                             for i, f in enumerate(self.frictions)])
+        torque = friction + joint / self.gear
+        return ControlOutput(tuple(torque.tolist()), {"friction": friction.tolist(),
+                                                      "joint_torque_model": joint.tolist()})

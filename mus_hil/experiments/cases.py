@@ -1,0 +1,144 @@
+"""One experiment run as plain data (picklable for worker processes) and its execution."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mus_hil.control import make_controller
+from mus_hil.control.base import ModelCompensation, nominal_modules
+from mus_hil.control.critic_settings import read_critic_settings
+from mus_hil.experiments.trace import TraceObserver
+from mus_hil.protocol import Protocol
+from mus_hil.rig import RigConfig, load_rig
+from mus_hil.runs import RunOptions, run_simulated
+
+
+@dataclass(frozen=True)
+class TorquePulse:
+    """External joint-side torque (a collision): `torque` N·m per joint during [start, start + width)."""
+
+    start: float
+    width: float
+    torque: tuple[float, ...]
+
+    def __call__(self, t: float) -> tuple[float, ...]:
+        if self.start <= t < self.start + self.width:
+            return self.torque
+        return tuple(0.0 for _ in self.torque)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    controller: str
+    mode: str = "direct"
+    duration: float = 20.0
+    seed: int | None = None
+    rig_path: str | None = None
+    dbc_path: str | None = None
+    controller_settings: dict = field(default_factory=dict)   # {"acd": {"critic_input": ...}, ...}
+    friction_scale: float = 1.0
+    payload_scale: float = 1.0
+    torque_noise_scale: float = 1.0
+    pulse: TorquePulse | None = None
+    frame_loss: float = 0.0
+    frame_loss_seed: int = 1
+    case: str = "nominal"
+    trace_every: int = 10
+
+
+def prepare_rig(spec: RunSpec) -> RigConfig:
+    rig = load_rig(spec.rig_path)
+    controller = {k: dict(v) for k, v in rig.controller.items()}
+    for name, values in spec.controller_settings.items():
+        controller.setdefault(name, {}).update(values)
+    changes: dict = {"controller": controller}
+    if spec.seed is not None:
+        changes["seed"] = spec.seed
+    return dataclasses.replace(rig, **changes)
+
+
+def run_case(spec: RunSpec) -> dict:
+    """Run one controller on the simulated arm; returns metrics, integrals and decimated traces."""
+    from firmware_sim.arm import SimOverrides  # noqa: PLC0415  (sim extra, checked by the CLI)
+
+    rig = prepare_rig(spec)
+    protocol = Protocol.load(spec.dbc_path, rig.node_ids)
+    settings = read_critic_settings(rig, "acd")
+    observer = TraceObserver(ModelCompensation(nominal_modules(rig)), settings.q, settings.r,
+                             rig.cycle_period, every=spec.trace_every)
+    overrides = SimOverrides(friction_scale=spec.friction_scale, payload_scale=spec.payload_scale,
+                             torque_noise_scale=spec.torque_noise_scale, external_torque=spec.pulse)
+    options = RunOptions(controller=spec.controller, mode=spec.mode, duration=spec.duration,
+                         bus=f"virtual:experiment_{os.getpid()}_{time.monotonic_ns()}")
+    holder: dict = {}
+    port_wrapper = None
+    if spec.frame_loss > 0:
+        from mus_hil.experiments.frame_loss import frame_loss_wrapper  # noqa: PLC0415
+        port_wrapper = frame_loss_wrapper(spec.frame_loss, spec.frame_loss_seed, holder)
+    started = time.monotonic()
+    result = run_simulated(rig, protocol, options, observer=observer, overrides=overrides,
+                           session_hook=lambda s: _hook(s, holder, port_wrapper))
+    law = holder["session"].law
+    out = {
+        "case": spec.case, "controller": spec.controller, "mode": spec.mode, "duration_s": spec.duration,
+        "completed": result.completed, "reason": result.reason, "exit_code": result.exit_code,
+        **result.metrics.as_dict(),
+        "integral_cost": observer.integral_cost,
+        "weight_convergence_s": observer.weight_convergence_time(),
+        "final_weights": getattr(law, "weights", None),
+        "initial_weights": getattr(law, "initial_weights", None),
+        "counters": dict(result.counters),
+        "frames_dropped": holder.get("dropped"),
+        "wall_time_s": time.monotonic() - started,
+        "trace": {k: v.tolist() for k, v in observer.arrays().items()},
+    }
+    for key in ("final_weights", "initial_weights"):
+        if isinstance(out[key], np.ndarray):
+            out[key] = out[key].tolist()
+    return out
+
+
+def _hook(session, holder: dict, port_wrapper) -> None:
+    holder["session"] = session
+    if port_wrapper is not None:
+        session.port = port_wrapper(session.port)
+
+
+def run_all(specs: list[RunSpec], jobs: int, progress=None) -> list[dict]:
+    """Run specs (in worker processes when jobs > 1), results in the order of specs."""
+    results: list[dict | None] = [None] * len(specs)
+    done = 0
+    if jobs <= 1 or len(specs) == 1:
+        for i, spec in enumerate(specs):
+            results[i] = run_case(spec)
+            done += 1
+            if progress:
+                progress(done, len(specs), spec, results[i])
+        return results  # type: ignore[return-value]
+    import multiprocessing  # noqa: PLC0415
+    from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: PLC0415
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        futures = {pool.submit(run_case, spec): i for i, spec in enumerate(specs)}
+        for future in as_completed(futures):
+            i = futures[future]
+            results[i] = future.result()
+            done += 1
+            if progress:
+                progress(done, len(specs), specs[i], results[i])
+    return results  # type: ignore[return-value]
+
+
+def default_jobs() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def resolve(path: Path | None) -> str | None:
+    return None if path is None else str(path)

@@ -1,0 +1,93 @@
+"""Table 1 of the paper: every controller on the same rig, trajectory, seed and duration."""
+
+from __future__ import annotations
+
+import math
+
+from mus_hil.experiments.cases import RunSpec
+
+CONTROLLER_ORDER = ("nzs", "acd", "pd", "oracle")
+LABELS = {"nzs": "nzs (NZS game, baseline)", "acd": "acd (cooperative ACD)", "pd": "pd (JTF-PD)",
+          "oracle": "oracle (computed torque)"}
+
+# The paper's Table 1 (2-DOF rig, its own trajectory): RMS error rad, RMS control torque N·m.
+PAPER_TABLE1 = {
+    "nzs": {"rms_error_rad": [2.56e-3, 1.79e-3], "rms_torque_nm": [0.42, 0.22]},
+    "acd": {"rms_error_rad": [1.88e-3, 1.23e-3], "rms_torque_nm": [0.36, 0.19]},
+}
+METRIC_KEYS = ("rms_error_rad", "rms_torque_nm", "max_error_rad")
+
+
+def table1_specs(controllers, *, mode: str, duration: float, seed: int | None, rig_path, dbc_path,
+                 controller_settings: dict) -> list[RunSpec]:
+    return [RunSpec(controller=c, mode=mode, duration=duration, seed=seed, rig_path=rig_path,
+                    dbc_path=dbc_path, controller_settings=controller_settings, case="table1")
+            for c in controllers]
+
+
+def percent_change(new: list[float], base: list[float]) -> list[float | None]:
+    return [None if not (b and math.isfinite(b) and math.isfinite(a)) else 100.0 * (a - b) / b
+            for a, b in zip(new, base)]
+
+
+def summarise(results: list[dict], *, mode: str, duration: float, seed: int, rig: str,
+              controller_settings: dict) -> dict:
+    controllers = {}
+    for r in results:
+        controllers[r["controller"]] = {
+            key: r[key] for key in ("rms_error_rad", "rms_torque_nm", "max_error_rad", "integral_cost",
+                                    "weight_convergence_s", "completed", "reason", "samples",
+                                    "initial_weights", "final_weights", "counters", "wall_time_s")}
+    data = {"experiment": "table1", "rig": rig, "mode": mode, "duration_s": duration, "seed": seed,
+            "controller_settings": controller_settings, "controllers": controllers,
+            "paper_table1": PAPER_TABLE1}
+    if "acd" in controllers and "nzs" in controllers:
+        a, n = controllers["acd"], controllers["nzs"]
+        data["acd_vs_nzs_percent"] = {k: percent_change(a[k], n[k]) for k in METRIC_KEYS}
+        data["acd_vs_nzs_percent"]["integral_cost"] = percent_change([a["integral_cost"]],
+                                                                     [n["integral_cost"]])[0]
+        paper_a, paper_n = PAPER_TABLE1["acd"], PAPER_TABLE1["nzs"]
+        data["paper_acd_vs_nzs_percent"] = {k: percent_change(paper_a[k], paper_n[k])
+                                            for k in ("rms_error_rad", "rms_torque_nm")}
+    if "acd" in controllers and "oracle" in controllers:
+        data["acd_over_oracle_rms_error"] = [a / o if o else None for a, o in zip(
+            controllers["acd"]["rms_error_rad"], controllers["oracle"]["rms_error_rad"])]
+    return data
+
+
+def _pct(values) -> str:
+    return "  ".join("   n/a " if v is None else f"{v:+6.1f}%" for v in values)
+
+
+def format_table(data: dict) -> str:
+    """The paper's Table 1 layout plus max error, integral cost and weight convergence. No wall times:
+    the table of a lockstep run must equal the table of a direct run."""
+    head = (f"{'method':<26} {'RMS error [rad]':>21} {'RMS torque [N*m]':>17} {'max error [rad]':>21}"
+            f" {'cost J':>9} {'W conv.':>8}")
+    sub = f"{'':<26} {'joint 1':>10} {'joint 2':>10} {'joint 1':>8} {'joint 2':>8} {'joint 1':>10} {'joint 2':>10}" \
+          f" {'':>9} {'[s]':>8}"
+    lines = [f"Table 1 (measured): {data['rig']}, {data['duration_s']:g} s tracking, seed {data['seed']}, "
+             f"mode {data['mode']}", head, sub]
+    for name in CONTROLLER_ORDER:
+        c = data["controllers"].get(name)
+        if c is None:
+            continue
+        conv = c["weight_convergence_s"]
+        conv_text = "-" if conv is None else ("n/a" if not math.isfinite(conv) else f"{conv:.2f}")
+        e, u, m = c["rms_error_rad"], c["rms_torque_nm"], c["max_error_rad"]
+        lines.append(f"{LABELS.get(name, name):<26} {e[0]:>10.3e} {e[1]:>10.3e} {u[0]:>8.3f} {u[1]:>8.3f} "
+                     f"{m[0]:>10.3e} {m[1]:>10.3e} {c['integral_cost']:>9.4f} {conv_text:>8}")
+        if not c["completed"]:
+            lines.append(f"{'':<26} STOPPED: {c['reason']}")
+    if "acd_vs_nzs_percent" in data:
+        d = data["acd_vs_nzs_percent"]
+        p = data["paper_acd_vs_nzs_percent"]
+        lines.append(f"acd vs nzs (measured): RMS error {_pct(d['rms_error_rad'])}, RMS torque "
+                     f"{_pct(d['rms_torque_nm'])}, max error {_pct(d['max_error_rad'])}, "
+                     f"cost {_pct([d['integral_cost']])}")
+        lines.append(f"acd vs nzs (paper):    RMS error {_pct(p['rms_error_rad'])}, RMS torque "
+                     f"{_pct(p['rms_torque_nm'])}")
+    if "acd_over_oracle_rms_error" in data:
+        ratio = data["acd_over_oracle_rms_error"]
+        lines.append("acd / oracle RMS error: " + "  ".join("n/a" if r is None else f"{r:.1f}x" for r in ratio))
+    return "\n".join(lines)
