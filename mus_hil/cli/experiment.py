@@ -11,7 +11,7 @@ from mus_hil.cli.options import add_rig_options, positive_float, write_json
 from mus_hil.control import CONTROLLERS
 from mus_hil.control.critic_settings import CRITIC_INPUTS, ZDOT_SOURCES
 from mus_hil.errors import ConfigError
-from mus_hil.experiments import robustness, table1
+from mus_hil.experiments import robustness, table1, variants
 from mus_hil.experiments.cases import default_jobs, resolve, run_all
 from mus_hil.rig import load_rig
 
@@ -30,6 +30,11 @@ def register(subparsers) -> None:
     rb.add_argument("--cases", default=",".join(robustness.CASES),
                     help=f"comma-separated cases (default: all: {','.join(robustness.CASES)})")
     rb.set_defaults(func=run_robustness)
+    va = sub.add_parser("variants", help="acd and nzs under each critic design decision (docs/results.md)")
+    _common(va, default_duration=20.0)
+    va.add_argument("--variants", default=",".join(variants.VARIANTS),
+                    help=f"comma-separated variants (default: all: {','.join(variants.VARIANTS)})")
+    va.set_defaults(func=run_variants)
 
 
 def _path(text: str):
@@ -53,6 +58,9 @@ def _common(parser: argparse.ArgumentParser, *, default_duration: float) -> None
                         help="ż in the critic's Hamiltonian: nominal-model prediction or measured (default: model)")
     parser.add_argument("--learning-rate", type=_non_negative, default=None,
                         help="critic learning rate of acd and nzs (default: the rig's, 0.82)")
+    parser.add_argument("--critic-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="set a [controller.acd]/[controller.nzs] key for both (TOML value), "
+                             "e.g. --critic-set filter_lambda=[100.0,100.0]; repeatable")
     parser.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes (default: 2)")
     parser.add_argument("--json", type=_path, default=None, help="write the results as JSON to this file")
 
@@ -94,7 +102,22 @@ def _controller_settings(args) -> dict:
         values["zdot"] = args.zdot
     if args.learning_rate is not None:
         values["learning_rate"] = args.learning_rate
+    for item in args.critic_set:
+        key, value = _key_value(item)
+        values[key] = value
     return {"acd": dict(values), "nzs": dict(values)} if values else {}
+
+
+def _key_value(item: str) -> tuple[str, object]:
+    import tomllib  # noqa: PLC0415
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--critic-set {item!r}: expected KEY=VALUE")
+    try:
+        return key, tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, text.strip()           # a bare word: a string value
 
 
 def _prepare(args):
@@ -143,13 +166,34 @@ def run_table1(args: argparse.Namespace) -> int:
     return 0 if all(r["completed"] for r in results) else 1
 
 
+def _names(text: str, known: dict, option: str) -> list[str]:
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    unknown = [c for c in names if c not in known]
+    if not names or unknown:
+        raise ConfigError(f"{option}: unknown name {unknown[0] if unknown else text!r}; "
+                          f"choose from {', '.join(known)}")
+    return names
+
+
+def run_variants(args: argparse.Namespace) -> int:
+    rig, _, settings, seed = _prepare(args)
+    names = _names(args.variants, variants.VARIANTS, "--variants")
+    started = time.monotonic()
+    specs = variants.variant_specs(names, mode=args.mode, duration=args.duration, seed=seed,
+                                   rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
+                                   controller_settings=settings)
+    results = run_all(specs, args.jobs, _progress)
+    data = variants.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
+                              controller_settings=settings)
+    print(variants.format_table(data))
+    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    write_json(args.json, data)
+    return 0
+
+
 def run_robustness(args: argparse.Namespace) -> int:
     rig, controllers, settings, seed = _prepare(args)
-    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    unknown = [c for c in cases if c not in robustness.CASES]
-    if not cases or unknown:
-        raise ConfigError(f"--cases: unknown case {unknown[0] if unknown else args.cases!r}; "
-                          f"choose from {', '.join(robustness.CASES)}")
+    cases = _names(args.cases, robustness.CASES, "--cases")
     started = time.monotonic()
     specs = robustness.robustness_specs(controllers, cases, mode=args.mode, duration=args.duration, seed=seed,
                                         rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),

@@ -7,10 +7,10 @@ The Hamiltonian residual (paper 31) at one sample, with ż the error-state deriv
 
     e_J = zᵀQz + uᵀRu + ψᵀPψ + ∇V̂ᵀ ż
 
-and the gradient step on E_J = ½ e_J² (paper 35), normalised as is usual for ACD critics:
+and the gradient step on E_J = ½ e_J² (paper 35), φ = ∇σ(z) ż (= ∂e_J/∂Ŵ at the critic's own
+policy, by the envelope theorem: ∂H/∂u = 0), normalised:
 
-    ΔŴ = −α dt · φ e_J / (1 + φᵀφ)²,    φ = ∇σ(z) ż  (= ∂e_J/∂Ŵ at the critic's own policy,
-                                                        by the envelope theorem: ∂H/∂u = 0)
+    ΔŴ = −α dt · φ e_J / N(φ),   N = 1 + φᵀφ ("nlms"), (1 + φᵀφ)² ("squared"), 1 ("none": paper 35)
 """
 
 from __future__ import annotations
@@ -66,8 +66,15 @@ def hamiltonian_residual(utility: float, gradient: np.ndarray, zdot: np.ndarray)
     return float(utility + gradient @ zdot)
 
 
+def normaliser(regressor: np.ndarray, kind: str) -> float:
+    if kind == "nlms":
+        return 1.0 + float(regressor @ regressor)
+    if kind == "squared":
+        return (1.0 + float(regressor @ regressor)) ** 2
+    return 1.0
+
+
 def normalised_step(regressor: np.ndarray, residual: float, rate: float, dt: float,
-                    normalise: bool = True) -> np.ndarray:
-    """ΔŴ for one sample: −α dt φ e_J / (1 + φᵀφ)²; plain gradient −α dt φ e_J if not normalise."""
-    scale = (1.0 + float(regressor @ regressor)) ** 2 if normalise else 1.0
-    return (-rate * dt * residual / scale) * regressor
+                    kind: str = "nlms") -> np.ndarray:
+    """ΔŴ for one sample: −α dt φ e_J / N(φ)."""
+    return (-rate * dt * residual / normaliser(regressor, kind)) * regressor

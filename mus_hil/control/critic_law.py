@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from mus_hil.control.base import ControlOutput, Measurement, ModelCompensation, nominal_modules
-from mus_hil.control.critic import GaussianBasis
+from mus_hil.control.critic import GaussianBasis, normaliser
 from mus_hil.control.critic_settings import CriticSettings
 from mus_hil.control.policy_iteration import PolicyIterationResult, policy_iteration, sample_states
 from mus_hil.errors import ConfigError, SafeStop
@@ -101,7 +101,7 @@ class CriticLaw:
         residual = self.game.utilities(z, u3, psi) + gradients @ zdot   # (critics,)
         if self.rate > 0.0:
             phi = jac @ zdot                                            # (m,)
-            scale = (1.0 + float(phi @ phi)) ** 2 if self.settings.normalise else 1.0
+            scale = normaliser(phi, self.settings.normalisation)
             self.weights -= (self.rate * self.dt / scale) * np.outer(residual, phi)
             self._check_weights()
         return residual.tolist()

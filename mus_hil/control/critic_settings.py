@@ -18,6 +18,7 @@ from mus_hil.rig import RigConfig
 CRITIC_INPUTS = ("filtered", "velocity")
 ZDOT_SOURCES = ("model", "measured")
 INITIALISATIONS = ("policy_iteration", "zero")
+NORMALISATIONS = ("nlms", "squared", "none")
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class CriticSettings:
     r: np.ndarray                   # diag R (n,)
     p: np.ndarray                   # diag P (n,)  (cooperative coupled strategy ψ)
     r_cross: np.ndarray             # R_ij, j != i, for the non-zero-sum costs (n,)
-    normalise: bool                 # α φ/(1+φᵀφ)² instead of the paper's plain α φ
+    normalisation: str              # step α φ e/(1+φᵀφ) "nlms", α φ e/(1+φᵀφ)² "squared", α φ e "none" (paper)
     zdot: str                       # ż in the Hamiltonian: nominal-model prediction or measured
     derivative_time_constant: float # s, filter of the measured ż
     initialisation: str             # offline policy iteration (paper §3.3) or zero weights
@@ -61,8 +62,6 @@ def read_critic_settings(rig: RigConfig, name: str) -> CriticSettings:
         raise t.error("centres", "must contain numbers only") from None
     if not np.all(np.isfinite(centres)):
         raise t.error("centres", "must be finite")
-    if len({tuple(c) for c in centres.tolist()}) != len(centres):
-        raise t.error("centres", "must be distinct: identical units make the weights unidentifiable")
     r = np.array(t.numbers("r", n, (0.97,) * n, positive=True))
     settings = CriticSettings(
         critic_input=t.string("critic_input", "filtered", choices=CRITIC_INPUTS),
@@ -74,7 +73,7 @@ def read_critic_settings(rig: RigConfig, name: str) -> CriticSettings:
         r=r,
         p=np.array(t.numbers("p", n, (0.94,) * n, positive=True)),
         r_cross=np.array(t.numbers("r_cross", n, tuple(r), min=0.0)),
-        normalise=_boolean(t, "normalise", True),
+        normalisation=t.string("normalisation", "nlms", choices=NORMALISATIONS),
         zdot=t.string("zdot", "model", choices=ZDOT_SOURCES),
         derivative_time_constant=t.number("derivative_time_constant_s", 0.005, min=0.0, max=1.0),
         initialisation=t.string("initialisation", "policy_iteration", choices=INITIALISATIONS),
@@ -87,9 +86,3 @@ def read_critic_settings(rig: RigConfig, name: str) -> CriticSettings:
     t.finish()
     return settings
 
-
-def _boolean(t: TableReader, key: str, default: bool) -> bool:
-    value = t.raw(key, default)
-    if not isinstance(value, bool):
-        raise t.error(key, f"must be true or false, got {value!r}")
-    return value

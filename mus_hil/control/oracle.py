@@ -8,6 +8,8 @@ exists only for simulated rigs. With M_tot = M_L + Σ I_m,i a_i a_iᵀ and h fro
 
 It does not know τ_ext (a collision) nor the robustness experiments' departures from the truth.
 The joint torque sensor is not used: the model needs no measurement of the link dynamics.
+Friction is evaluated at the desired velocity by default: at the measured (encoder-differenced)
+velocity the smoothed sgn() flips on quantisation noise near every reversal.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ class ComputedTorqueOracle:
     name = "oracle"
 
     def __init__(self, links, rotor_mass: np.ndarray, gear: np.ndarray, frictions, sign_velocity: float,
-                 kp: np.ndarray, kd: np.ndarray) -> None:
+                 kp: np.ndarray, kd: np.ndarray, friction_velocity: str = "desired") -> None:
         self.links = links
         self.rotor_mass = rotor_mass
         self.gear = gear
@@ -34,6 +36,7 @@ class ComputedTorqueOracle:
         self.sign_velocity = sign_velocity
         self.kp = kp
         self.kd = kd
+        self.friction_at_desired = friction_velocity == "desired"
 
     @classmethod
     def from_rig(cls, rig: RigConfig) -> "ComputedTorqueOracle":
@@ -41,6 +44,7 @@ class ComputedTorqueOracle:
         t = TableReader(rig.controller_section("oracle"), "controller.oracle", rig.path)
         omega = np.array(t.numbers("natural_frequency_rad_s", n, (100.0,) * n, positive=True))
         zeta = np.array(t.numbers("damping_ratio", n, (1.0,) * n, positive=True))
+        friction_velocity = t.string("friction_velocity", "desired", choices=("desired", "measured"))
         t.finish()
         if any(m.truth is None for m in rig.modules) or rig.links_urdf is None:
             raise ConfigError(f"{rig.path}: the oracle needs [module.truth] for every module and "
@@ -62,7 +66,7 @@ class ComputedTorqueOracle:
             a[i, :i] = lam[:i, i]
         rotor_mass = a.T @ np.diag([m.rotor_inertia for m in truths]) @ a
         return cls(links, rotor_mass, gear, [m.friction for m in truths], PlantParams(()).sign_velocity,
-                   omega * omega, 2.0 * zeta * omega)
+                   omega * omega, 2.0 * zeta * omega, friction_velocity)
 
     def step(self, t: float, measurement: Measurement, reference: Reference) -> ControlOutput:
         q = np.array(measurement.position)
@@ -71,7 +75,8 @@ class ComputedTorqueOracle:
         edot = v - np.array(reference.velocity)
         a = np.array(reference.acceleration) - self.kd * edot - self.kp * e
         joint = (self.links.mass_matrix(q) + self.rotor_mass) @ a + self.links.bias(q, v)
-        friction = np.array([friction_torque(f, q[i], v[i], self.sign_velocity)
+        fv = reference.velocity if self.friction_at_desired else v
+        friction = np.array([friction_torque(f, q[i], fv[i], self.sign_velocity)
                              for i, f in enumerate(self.frictions)])
         torque = friction + joint / self.gear
         return ControlOutput(tuple(torque.tolist()), {"friction": friction.tolist(),

@@ -1,0 +1,73 @@
+"""Design variants of the critic controllers: each decision of docs/results.md, measured.
+
+Each variant changes [controller.acd] and [controller.nzs] alike (the same shared parameters);
+the rest of the run is table1's.
+"""
+
+from __future__ import annotations
+
+from mus_hil.experiments.cases import RunSpec
+from mus_hil.experiments.table1 import percent_change
+
+VARIANTS: dict[str, tuple[str, dict]] = {
+    "default": ("the defaults of [controller.acd] / [controller.nzs]", {}),
+    "velocity_input": ("paper: critic input z = Ė (no position feedback)", {"critic_input": "velocity"}),
+    "identical_centres": ("paper: three identical centres (0.5, 0.5)",
+                          {"centres": [[0.5, 0.5], [0.5, 0.5], [0.5, 0.5]]}),
+    "zdot_measured": ("ż measured (5 ms filtered derivative) instead of the nominal model", {"zdot": "measured"}),
+    "zdot_measured_slow": ("ż measured, learning rate 0.082", {"zdot": "measured", "learning_rate": 0.082}),
+    "normalisation_squared": ("update normalised by (1+φᵀφ)²", {"normalisation": "squared"}),
+    "normalisation_none": ("paper: un-normalised update α φ e_J", {"normalisation": "none"}),
+    "zero_init": ("critic starts at zero weights (no policy iteration)", {"initialisation": "zero"}),
+    "pi_one_step": ("one policy-evaluation step from u = −0.5 z, then online learning",
+                    {"pi_iterations": 1}),
+    "frozen": ("learning rate 0: the policy-iteration critic, never updated", {"learning_rate": 0.0}),
+    "lambda_60": ("filter λ = 60 1/s", {"filter_lambda": [60.0, 60.0]}),
+    "lambda_100": ("filter λ = 100 1/s", {"filter_lambda": [100.0, 100.0]}),
+    "lambda_300": ("filter λ = 300 1/s", {"filter_lambda": [300.0, 300.0]}),
+    "lambda_400": ("filter λ = 400 1/s", {"filter_lambda": [400.0, 400.0]}),
+}
+
+
+def variant_specs(variants, *, mode: str, duration: float, seed: int | None, rig_path, dbc_path,
+                  controller_settings: dict) -> list[RunSpec]:
+    specs = []
+    for name in variants:
+        changes = VARIANTS[name][1]
+        for controller in ("nzs", "acd"):
+            merged = {c: {**controller_settings.get(c, {}), **changes} for c in ("acd", "nzs")}
+            specs.append(RunSpec(controller=controller, mode=mode, duration=duration, seed=seed,
+                                 rig_path=rig_path, dbc_path=dbc_path, controller_settings=merged,
+                                 case=name, trace_every=1000))
+    return specs
+
+
+def summarise(results: list[dict], *, mode: str, duration: float, seed: int, rig: str,
+              controller_settings: dict) -> dict:
+    variants: dict[str, dict] = {}
+    for r in results:
+        entry = variants.setdefault(r["case"], {"description": VARIANTS[r["case"]][0],
+                                                "settings": VARIANTS[r["case"]][1], "controllers": {}})
+        entry["controllers"][r["controller"]] = {
+            key: r[key] for key in ("rms_error_rad", "rms_torque_nm", "max_error_rad", "integral_cost",
+                                    "weight_convergence_s", "completed", "reason", "final_weights")}
+    for entry in variants.values():
+        a, n = entry["controllers"].get("acd"), entry["controllers"].get("nzs")
+        if a and n:
+            entry["acd_vs_nzs_percent"] = {k: percent_change(a[k], n[k]) for k in ("rms_error_rad", "rms_torque_nm")}
+    return {"experiment": "variants", "rig": rig, "mode": mode, "duration_s": duration, "seed": seed,
+            "controller_settings": controller_settings, "variants": variants}
+
+
+def format_table(data: dict) -> str:
+    lines = [f"Critic design variants: {data['rig']}, {data['duration_s']:g} s tracking, seed {data['seed']}",
+             f"{'variant':<22} {'method':<5} {'RMS error [rad]':>21} {'RMS torque [N*m]':>17} {'cost J':>9}",
+             f"{'':<22} {'':<5} {'joint 1':>10} {'joint 2':>10} {'joint 1':>8} {'joint 2':>8}"]
+    for name, entry in data["variants"].items():
+        for method, c in entry["controllers"].items():
+            e, u = c["rms_error_rad"], c["rms_torque_nm"]
+            line = f"{name:<22} {method:<5} {e[0]:>10.3e} {e[1]:>10.3e} {u[0]:>8.3f} {u[1]:>8.3f} {c['integral_cost']:>9.4f}"
+            if not c["completed"]:
+                line += f"  STOPPED: {c['reason']}"
+            lines.append(line)
+    return "\n".join(lines)
