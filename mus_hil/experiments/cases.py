@@ -74,13 +74,16 @@ def run_case(spec: RunSpec) -> dict:
                              rig.cycle_period, every=spec.trace_every)
     overrides = SimOverrides(friction_scale=spec.friction_scale, payload_scale=spec.payload_scale,
                              torque_noise_scale=spec.torque_noise_scale, external_torque=spec.pulse)
-    options = RunOptions(controller=spec.controller, mode=spec.mode, duration=spec.duration,
-                         bus=f"virtual:experiment_{os.getpid()}_{time.monotonic_ns()}")
+    bus = f"virtual:experiment_{os.getpid()}_{time.monotonic_ns()}"
     holder: dict = {}
     port_wrapper = None
     if spec.frame_loss > 0:
-        from mus_hil.experiments.frame_loss import frame_loss_wrapper  # noqa: PLC0415
-        port_wrapper = frame_loss_wrapper(spec.frame_loss, spec.frame_loss_seed, holder)
+        from mus_hil.experiments.frame_loss import bus_faults_available, frame_loss_wrapper  # noqa: PLC0415
+        if bus_faults_available():
+            bus += f"?drop={spec.frame_loss:g}&seed={spec.frame_loss_seed}"
+        else:
+            port_wrapper = frame_loss_wrapper(spec.frame_loss, spec.frame_loss_seed, holder)
+    options = RunOptions(controller=spec.controller, mode=spec.mode, duration=spec.duration, bus=bus)
     started = time.monotonic()
     result = run_simulated(rig, protocol, options, observer=observer, overrides=overrides,
                            session_hook=lambda s: _hook(s, holder, port_wrapper))
@@ -94,7 +97,7 @@ def run_case(spec: RunSpec) -> dict:
         "final_weights": getattr(law, "weights", None),
         "initial_weights": getattr(law, "initial_weights", None),
         "counters": dict(result.counters),
-        "frames_dropped": holder.get("dropped"),
+        "frames_dropped": _dropped(holder, result.counters),
         "wall_time_s": time.monotonic() - started,
         "trace": {k: v.tolist() for k, v in observer.arrays().items()},
     }
@@ -102,6 +105,13 @@ def run_case(spec: RunSpec) -> dict:
         if isinstance(out[key], np.ndarray):
             out[key] = out[key].tolist()
     return out
+
+
+def _dropped(holder: dict, counters: dict) -> int | None:
+    if "dropper" in holder:
+        return holder["dropper"].dropped
+    found = [v for k, v in counters.items() if "drop" in k]
+    return sum(found) if found else None
 
 
 def _hook(session, holder: dict, port_wrapper) -> None:
