@@ -1,0 +1,69 @@
+"""Results unchanged by optimisation: a direct run's every cycle and frame, digested, equals the
+digest recorded with the code as it was before the hot paths were made fast (issue 7).
+
+The rig is a frozen copy (tests/data/determinism/), so tuning the packaged rig does not move the
+digest; a change to the plant, firmware, protocol, controller or loop that alters any number
+does. If such a change is intended, regenerate: `python tests/test_determinism.py` prints it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from pathlib import Path
+
+from mus_hil.protocol import Protocol
+from mus_hil.rig import load_rig
+from mus_hil.runs import RunOptions, run_simulated
+from mus_hil.session import SessionObserver
+
+RIG = Path(__file__).resolve().parent / "data" / "determinism" / "rig.toml"
+DURATION = 1.0
+# sha256 of (every CycleRecord, every frame both ways) of a 1 s direct JTF-PD run, recorded
+# before the optimisation of issue 7 (commit ccfe5ea).
+EXPECTED = "93b41a93035dd2391dba2a4fcf2d683173b79873598d615129e23e845b4a8877"
+
+
+def _floats(h, values) -> None:
+    for value in values:
+        h.update(struct.pack("<d", float(value)))
+
+
+class _Digest(SessionObserver):
+    def __init__(self) -> None:
+        self.hash = hashlib.sha256()
+
+    def on_cycle(self, record) -> None:
+        h = self.hash
+        h.update(struct.pack("<i?", record.cycle, record.tracking))
+        _floats(h, [record.time])
+        for group in (record.measurement.position, record.measurement.velocity, record.measurement.joint_torque,
+                      record.reference.position, record.reference.velocity, record.reference.acceleration,
+                      record.output.torque, record.torque):
+            _floats(h, group)
+        for key in sorted(record.output.internals):
+            value = record.output.internals[key]
+            h.update(key.encode())
+            _floats(h, value if hasattr(value, "__len__") else [value])
+
+    def on_frame(self, frame, direction: str, timestamp: float) -> None:
+        self.hash.update(struct.pack("<i", frame.arbitration_id) + frame.data + direction.encode())
+        _floats(self.hash, [timestamp])
+
+
+def direct_run_digest() -> str:
+    rig = load_rig(RIG)
+    protocol = Protocol.load(None, rig.node_ids)
+    digest = _Digest()
+    result = run_simulated(rig, protocol, RunOptions(controller="pd", mode="direct", duration=DURATION),
+                           observer=digest, tap=digest)
+    assert result.completed, result.reason
+    return digest.hash.hexdigest()
+
+
+def test_direct_run_is_bit_identical_to_the_recorded_one():
+    assert direct_run_digest() == EXPECTED
+
+
+if __name__ == "__main__":
+    print(direct_run_digest())
