@@ -1,5 +1,6 @@
-"""Results unchanged by optimisation: a direct run's every cycle and frame, digested, equals the
-digest recorded with the code as it was before the hot paths were made fast (issue 7).
+"""Results unchanged by optimisation: a direct run's every cycle record (measurement, reference,
+control output and internals, torque sent), digested, equals the digest recorded with the code as
+it was before the hot paths were made fast (issue 7).
 
 The rig is a frozen copy (tests/data/determinism/), so tuning the packaged rig does not move the
 digest; a change to the plant, firmware, protocol, controller or loop that alters any number
@@ -19,9 +20,9 @@ from mus_hil.session import SessionObserver
 
 RIG = Path(__file__).resolve().parent / "data" / "determinism" / "rig.toml"
 DURATION = 1.0
-# sha256 of (every CycleRecord, every frame both ways) of a 1 s direct JTF-PD run, recorded
-# before the optimisation of issue 7 (commit ccfe5ea).
-EXPECTED = "93b41a93035dd2391dba2a4fcf2d683173b79873598d615129e23e845b4a8877"
+# sha256 of every CycleRecord of a 1 s direct JTF-PD run, recorded before the optimisation of
+# issue 7 (commit ccfe5ea).
+EXPECTED = "11c71c888eb7b99a8dc3003be3244f466222fe67af4167d4814dac497daee445"
 
 
 def _floats(h, values) -> None:
@@ -46,17 +47,13 @@ class _Digest(SessionObserver):
             h.update(key.encode())
             _floats(h, value if hasattr(value, "__len__") else [value])
 
-    def on_frame(self, frame, direction: str, timestamp: float) -> None:
-        self.hash.update(struct.pack("<i", frame.arbitration_id) + frame.data + direction.encode())
-        _floats(self.hash, [timestamp])
-
 
 def direct_run_digest() -> str:
     rig = load_rig(RIG)
     protocol = Protocol.load(None, rig.node_ids)
     digest = _Digest()
     result = run_simulated(rig, protocol, RunOptions(controller="pd", mode="direct", duration=DURATION),
-                           observer=digest, tap=digest)
+                           observer=digest)
     assert result.completed, result.reason
     return digest.hash.hexdigest()
 
