@@ -7,6 +7,7 @@ import time
 from mus_hil.bench.timing import ratio
 from mus_hil.control import CONTROLLERS, make_controller
 from mus_hil.control.base import Measurement
+from mus_hil.errors import MusHilError
 from mus_hil.protocol import Protocol
 from mus_hil.rig import RigConfig
 from mus_hil.runs import RunOptions, run_simulated
@@ -32,7 +33,7 @@ def record_inputs(rig: RigConfig, protocol: Protocol, duration: float) -> _Input
     result = run_simulated(rig, protocol, RunOptions(controller="pd", mode="direct", duration=duration),
                            observer=inputs)
     if not result.completed:
-        raise RuntimeError(f"bench input run did not complete: {result.reason}")
+        raise MusHilError(f"bench: input run did not complete: {result.reason}")
     return inputs
 
 

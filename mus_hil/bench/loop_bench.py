@@ -18,29 +18,33 @@ from mus_hil.session import CycleRecord, SessionObserver
 
 
 class CycleClock(SessionObserver):
-    """Wall time from the first cycle to the last: the loop alone, without start-up and stop."""
+    """Wall and process CPU time from the first cycle to the last: the loop alone, without
+    start-up and stop. CPU time leaves out what other processes took from this shared machine."""
 
     def __init__(self) -> None:
-        self.first: float | None = None
-        self.last = 0.0
+        self.first: tuple[float, float] | None = None
+        self.last = (0.0, 0.0)
         self.cycles = 0
 
     def on_cycle(self, record: CycleRecord) -> None:
-        now = time.perf_counter()
+        now = (time.perf_counter(), time.process_time())
         if self.first is None:
             self.first = now
         self.last = now
         self.cycles += 1
 
-    def cycle_us(self) -> float:
+    def figure(self) -> "LoopFigure":
         if self.first is None or self.cycles < 2:
-            return float("nan")
-        return (self.last - self.first) / (self.cycles - 1) * 1e6
+            return LoopFigure(float("nan"), float("nan"), self.cycles)
+        n = self.cycles - 1
+        return LoopFigure((self.last[0] - self.first[0]) / n * 1e6, (self.last[1] - self.first[1]) / n * 1e6,
+                          self.cycles)
 
 
 @dataclass
 class LoopFigure:
     cycle_us: float
+    cpu_us: float         # this process's CPU time per cycle (all its threads)
     cycles: int
 
 
@@ -56,7 +60,7 @@ def lockstep_in_process(rig: RigConfig, protocol: Protocol, *, mode: str, durati
         result = run_simulated(rig, protocol, RunOptions(mode=mode, duration=duration, bus=bus), observer=clock)
         if not result.completed:
             raise MusHilError(f"bench: {mode} run over {bus or 'the direct link'} stopped: {result.reason}")
-        runs.append(LoopFigure(clock.cycle_us(), clock.cycles))
+        runs.append(clock.figure())
     return _best(runs)
 
 
@@ -113,7 +117,7 @@ def lockstep_cross_process(rig: RigConfig, protocol: Protocol, bus: str, *, dura
         result = run_on_bus(rig, protocol, RunOptions(mode="lockstep", duration=duration, bus=bus), observer=clock)
         if not result.completed:
             raise MusHilError(f"bench: lockstep run over {bus} stopped: {result.reason}")
-    return LoopFigure(clock.cycle_us(), clock.cycles)
+    return clock.figure()
 
 
 def lockstep_over_bridge(rig: RigConfig, protocol: Protocol, *, duration: float) -> LoopFigure:
@@ -125,10 +129,14 @@ def vcan_present() -> bool:
     return Path("/sys/class/net/vcan0").exists()
 
 
-def loop_figures(name: str, figure: LoopFigure | None, period: float, direct: LoopFigure | None) -> dict:
+def loop_figures(name: str, figure: LoopFigure | None, period: float, direct: LoopFigure | None, *,
+                 in_process: bool = True) -> dict:
+    """Wall-clock figures (the targets), and for in-process links the CPU-time ones beside them."""
     if figure is None:
-        return {f"{name}_cycle_us": None, f"{name}_x_realtime": None, f"{name}_vs_direct": None}
+        return {f"{name}_cycle_us": None, f"{name}_x_realtime": None, f"{name}_vs_direct": None,
+                f"{name}_cpu_x_realtime": None, f"{name}_cycles": 0}
     return {f"{name}_cycle_us": figure.cycle_us,
             f"{name}_x_realtime": ratio(period * 1e6, figure.cycle_us),
             f"{name}_vs_direct": ratio(figure.cycle_us, direct.cycle_us) if direct else None,
+            f"{name}_cpu_x_realtime": ratio(period * 1e6, figure.cpu_us) if in_process else None,
             f"{name}_cycles": figure.cycles}

@@ -72,16 +72,27 @@ def _summary(prefix: str, values: list[float]) -> dict[str, float]:
             f"{prefix}latency_max_us": max(values), f"{prefix}latency_cycles": len(values)}
 
 
-def bench_realtime(rig: RigConfig, protocol: Protocol, *, duration: float, bus: str) -> dict[str, object]:
+def bench_realtime(rig: RigConfig, protocol: Protocol, *, duration: float, bus: str,
+                   notes: dict[str, str]) -> dict[str, object]:
     """The realtime loop (simulator and controller in this process, virtual bus), then the bare
-    loop for as many cycles; the first 10 % of each is warm-up and left out."""
-    loop, counters = realtime_loop(rig, protocol, duration, bus)
-    bare = bare_timer_loop(len(loop), rig.cycle_period)
-    skip = len(loop) // 10
-    loop, bare = loop[skip:], bare[skip:]
-    out = _summary("", loop) | _summary("bare_", bare)
-    out["latency_added_percent"] = 100.0 * (out["latency_p50_us"] - out["bare_latency_p50_us"]) \
-        / out["bare_latency_p50_us"]
+    loop for as many cycles; the first 10 % of each is warm-up and left out. A realtime run that
+    stops early leaves the realtime figures empty (with the reason in `notes`)."""
+    cycles = round((rig.trajectory.approach_s + duration) / rig.cycle_period) + 1
+    try:
+        loop, counters = realtime_loop(rig, protocol, duration, bus)
+    except MusHilError as exc:
+        notes["latency_p99_us"] = str(exc)
+        loop, counters = [], {}
+    bare = bare_timer_loop(len(loop) or cycles, rig.cycle_period)
+    skip = len(bare) // 10
+    out = _summary("bare_", bare[skip:])
+    if loop:
+        out |= _summary("", loop[skip:])
+        out["latency_added_percent"] = 100.0 * (out["latency_p50_us"] - out["bare_latency_p50_us"]) \
+            / out["bare_latency_p50_us"]
+    else:
+        out |= {"latency_p50_us": None, "latency_p99_us": None, "latency_max_us": None, "latency_cycles": 0,
+                "latency_added_percent": None}
     out["realtime_late_cycles"] = counters.get("late_cycles", 0)
     out["realtime_deadline_misses"] = counters.get("deadline_misses", 0)
     return out

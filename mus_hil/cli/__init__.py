@@ -9,7 +9,7 @@ import sys
 from mus_hil.errors import MusHilError
 
 # Subcommand modules under mus_hil.cli; each defines register(subparsers).
-COMMANDS = ("demo", "run", "busload", "bridge", "gen_dbc", "experiment")
+COMMANDS = ("demo", "run", "busload", "bridge", "gen_dbc", "experiment", "bench")
 # argparse names: module gen_dbc registers "gen-dbc".
 
 

@@ -1,0 +1,68 @@
+"""The bench's text table: each figure, its reference, the ratio; then the targets."""
+
+from __future__ import annotations
+
+
+def _num(value, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        if value != value:
+            return "nan"
+        return f"{value:.{digits}g}" if abs(value) < 1e5 else f"{value:,.0f}"
+    return str(value)
+
+
+def _rows(f: dict) -> list[tuple[str, str, str, str]]:
+    rows = [
+        ("frame encode [us/frame]", _num(f["encode_us"]), f"struct {_num(f['encode_struct_us'])}",
+         _num(f["encode_vs_struct"])),
+        ("frame decode [us/frame]", _num(f["decode_us"]), f"struct {_num(f['decode_struct_us'])}",
+         _num(f["decode_vs_struct"])),
+        ("  cantools encode / decode [us]", f"{_num(f['encode_cantools_us'])} / {_num(f['decode_cantools_us'])}",
+         "", ""),
+    ]
+    for name, us in f["step_us"].items():
+        rows.append((f"control step {name} [us]", _num(us), f"cycle {_num(f['step_reference_us'])}",
+                     _num(f["step_share_of_cycle"][name])))
+    rows.append(("plant step [us/cycle]", _num(f["plant_step_us"]), f"cycle {_num(f['plant_step_reference_us'])}",
+                 _num(f["plant_step_share_of_cycle"])))
+    for link in ("direct", "virtual", "bridge", "vcan"):
+        cpu = f[f"{link}_cpu_x_realtime"]
+        rows.append((f"lockstep {link} [us/cycle]", _num(f[f"{link}_cycle_us"]),
+                     f"x real time {_num(f[f'{link}_x_realtime'])}" + (f" (cpu {_num(cpu)})" if cpu else ""),
+                     f"vs direct {_num(f[f'{link}_vs_direct'])}"))
+    for q in ("p50", "p99", "max"):
+        rows.append((f"realtime lateness {q} [us]", _num(f[f"latency_{q}_us"]),
+                     f"bare loop {_num(f[f'bare_latency_{q}_us'])}", ""))
+    rows.append(("realtime adds to bare p50 [%]", _num(f["latency_added_percent"]), "", ""))
+    rows.append(("recorder [frames/s]", _num(f["recorder_frames_per_s"]),
+                 f"bare mcap {_num(f['recorder_reference_frames_per_s'])}", _num(f["recorder_vs_bare_writer"])))
+    rows.append(("recorder drops", _num(f["recorder_drops"]), "", ""))
+    rows.append(("bus load worst case @1 kHz [%]", _num(f["busload_percent"]),
+                 f"budget {_num(f['busload_reference_percent'])}", _num(f["busload_vs_budget"])))
+    rows.append(("  observed in a run [%]", _num(f["busload_observed_percent"]), "", ""))
+    return rows
+
+
+def format_report(result: dict) -> str:
+    f = result["figures"]
+    rows = [("figure", "value", "reference", "ratio")] + _rows(f)
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines.insert(1, "-" * len(lines[0]))
+    lines.append("")
+    lines.append("targets (issue 7, this machine):")
+    for t in result["targets"]:
+        verdict = {True: "met", False: "MISSED", None: "not measured"}[t["met"]]
+        note = result["notes"].get(t["figure"], "")
+        lines.append(f"  {t['figure']:<24} {t['target']:<10} {_num(t['value']):>10}  {verdict}"
+                     + (f"  ({note})" if note else ""))
+    for key, note in result["notes"].items():
+        if key not in {t["figure"] for t in result["targets"]}:
+            lines.append(f"  note: {key}: {note}")
+    m = result["machine"]
+    lines.append(f"machine: {m['cpu']}, {m['cpus']} cpus, {m['memory_gib']} GiB, Python {m['python']}; "
+                 f"load {m['load_average_before']} -> {m['load_average_after']}; "
+                 f"bench took {result['bench_seconds']:.1f} s")
+    return "\n".join(lines)

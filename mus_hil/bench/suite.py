@@ -1,0 +1,123 @@
+"""The whole bench: every figure beside its reference, then the targets of issue 7."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+from mus_hil.bench import busload_bench, codec_bench, compute_bench, loop_bench, realtime_bench, recorder_bench
+from mus_hil.bench.machine import load_average, machine_info
+from mus_hil.protocol import Protocol
+from mus_hil.rig import RigConfig
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    """How long each part runs (simulated seconds of tracking, after the rig's approach)."""
+
+    codec_calls: int = 20_000
+    repeats: int = 3
+    control_duration: float = 5.0
+    direct_duration: float = 10.0
+    virtual_duration: float = 10.0
+    bridge_duration: float = 5.0
+    vcan_duration: float = 5.0
+    realtime_duration: float = 10.0
+    busload_duration: float = 5.0
+    recorder_frames: int = 200_000
+    include_bridge: bool = True
+
+    @classmethod
+    def quick(cls) -> "BenchOptions":
+        """Within 60 s on the 2-core VM."""
+        return cls(codec_calls=3000, repeats=2, control_duration=1.0, direct_duration=2.0, virtual_duration=2.0,
+                   bridge_duration=1.0, vcan_duration=1.0, realtime_duration=2.0, busload_duration=1.0,
+                   recorder_frames=50_000)
+
+
+# (figure, comparison, target, unit) -- issue 7's targets on this machine
+TARGETS = (
+    ("direct_x_realtime", ">=", 10.0, "x real time"),
+    ("virtual_x_realtime", ">=", 4.0, "x real time"),
+    ("bridge_x_realtime", ">=", 1.0, "x real time"),
+    ("acd_step_us", "<=", 50.0, "us"),
+    ("recorder_frames_per_s", ">=", 20_000.0, "frames/s"),
+    ("recorder_drops", "<=", 0, "frames"),
+    ("latency_added_percent", "<=", 10.0, "%"),
+)
+
+
+def _met(value, comparison: str, target: float) -> bool | None:
+    if value is None or value != value:      # missing or NaN
+        return None
+    return value >= target if comparison == ">=" else value <= target
+
+
+def targets(figures: dict) -> list[dict[str, object]]:
+    out = []
+    for name, comparison, target, unit in TARGETS:
+        value = figures.get(name)
+        out.append({"figure": name, "target": f"{comparison} {target:g}", "unit": unit, "value": value,
+                    "met": _met(value, comparison, target)})
+    return out
+
+
+def run_bench(rig: RigConfig, protocol: Protocol, options: BenchOptions,
+              progress: Callable[[str], None] = lambda _: None) -> dict[str, object]:
+    """Run every part; returns the figures (JSON-ready). Parts that cannot run here say why."""
+    started = time.perf_counter()
+    period = rig.cycle_period
+    figures: dict[str, object] = {}
+    notes: dict[str, str] = {}
+    load_before = load_average()
+
+    progress("codec")
+    figures |= codec_bench.bench_codec(protocol, calls=options.codec_calls, repeats=max(options.repeats, 3))
+
+    progress("control and plant steps")
+    inputs = compute_bench.record_inputs(rig, protocol, options.control_duration)
+    figures |= compute_bench.bench_control(rig, inputs, options.repeats)
+    figures["acd_step_us"] = figures["step_us"].get("acd")
+    if figures["acd_step_us"] is None:
+        notes["acd_step_us"] = "no 'acd' controller registered on this checkout"
+    figures |= compute_bench.bench_plant(rig, protocol, inputs, options.repeats)
+
+    progress("lockstep: direct link")
+    direct = loop_bench.lockstep_in_process(rig, protocol, mode="direct", duration=options.direct_duration,
+                                            repeats=options.repeats)
+    figures |= loop_bench.loop_figures("direct", direct, period, direct)
+    progress("lockstep: in-process virtual bus")
+    virtual = loop_bench.lockstep_in_process(rig, protocol, mode="lockstep", duration=options.virtual_duration,
+                                             repeats=options.repeats, bus=f"virtual:mus_hil_bench_{os.getpid()}")
+    figures |= loop_bench.loop_figures("virtual", virtual, period, direct)
+    bridge = None
+    if options.include_bridge:
+        progress("lockstep: bridge (separate processes)")
+        bridge = loop_bench.lockstep_over_bridge(rig, protocol, duration=options.bridge_duration)
+    else:
+        notes["bridge_x_realtime"] = "left out (include_bridge=False)"
+    figures |= loop_bench.loop_figures("bridge", bridge, period, direct, in_process=False)
+    vcan = None
+    if loop_bench.vcan_present():
+        progress("lockstep: vcan0 (separate processes)")
+        vcan = loop_bench.lockstep_cross_process(rig, protocol, "socketcan:vcan0", duration=options.vcan_duration)
+    else:
+        notes["vcan_x_realtime"] = "no vcan0 on this machine (kernel without SocketCAN)"
+    figures |= loop_bench.loop_figures("vcan", vcan, period, direct, in_process=False)
+
+    progress("realtime lateness")
+    figures |= realtime_bench.bench_realtime(rig, protocol, duration=options.realtime_duration,
+                                             bus=f"virtual:mus_hil_bench_rt_{os.getpid()}", notes=notes)
+
+    progress("recorder")
+    figures |= recorder_bench.bench_recorder(rig, protocol, frames=options.recorder_frames, notes=notes)
+
+    progress("bus load")
+    figures |= busload_bench.bench_busload(rig, protocol, options.busload_duration)
+
+    return {"figures": figures, "targets": targets(figures), "notes": notes,
+            "machine": machine_info() | {"load_average_before": load_before, "load_average_after": load_average()},
+            "options": asdict(options), "rig": rig.name, "cycle_period_s": period,
+            "bench_seconds": time.perf_counter() - started}

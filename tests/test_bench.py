@@ -1,0 +1,103 @@
+"""`mus-hil bench`: every figure is there, with its reference and ratio, of a sane type.
+
+Timing goals are never asserted (the VM is noisy): this runs the bench in a reduced form (short
+runs, the rig's approach shortened) and checks the shape of what it reports.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import pytest
+
+from mus_hil.bench.suite import TARGETS, BenchOptions, run_bench
+from mus_hil.cli.bench import json_ready
+from mus_hil.protocol import Protocol
+from mus_hil.rig import load_rig
+
+from conftest import cli
+
+TINY = BenchOptions(codec_calls=50, repeats=1, control_duration=0.1, direct_duration=0.1, virtual_duration=0.1,
+                    bridge_duration=0.1, vcan_duration=0.1, realtime_duration=0.1, busload_duration=0.1,
+                    recorder_frames=2000)
+
+# Figures that must be measured on every machine, each with its reference and ratio.
+ALWAYS = {
+    "encode_us": ("encode_struct_us", "encode_vs_struct"),
+    "decode_us": ("decode_struct_us", "decode_vs_struct"),
+    "plant_step_us": ("plant_step_reference_us", "plant_step_share_of_cycle"),
+    "direct_cycle_us": ("direct_x_realtime", "direct_vs_direct"),
+    "virtual_cycle_us": ("virtual_x_realtime", "virtual_vs_direct"),
+    "bridge_cycle_us": ("bridge_x_realtime", "bridge_vs_direct"),
+    "bare_latency_p50_us": ("bare_latency_p99_us", "bare_latency_max_us"),
+    "recorder_reference_frames_per_s": (),
+    "busload_percent": ("busload_reference_percent", "busload_vs_budget"),
+    "busload_observed_percent": (),
+    "encode_cantools_us": ("decode_cantools_us",),
+}
+# Figures that exist only where their part exists here (vcan0, issue 4's recorder, a realtime run
+# that completes, the acd controller): a number, or None with the reason in the notes.
+WHERE_AVAILABLE = {
+    "vcan_x_realtime": "vcan_x_realtime", "vcan_cycle_us": "vcan_x_realtime", "vcan_vs_direct": "vcan_x_realtime",
+    "latency_p50_us": "latency_p99_us", "latency_p99_us": "latency_p99_us", "latency_max_us": "latency_p99_us",
+    "latency_added_percent": "latency_p99_us",
+    "recorder_frames_per_s": "recorder_frames_per_s", "recorder_drops": "recorder_frames_per_s",
+    "recorder_vs_bare_writer": "recorder_frames_per_s", "acd_step_us": "acd_step_us",
+}
+
+
+def _positive_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
+
+
+@pytest.fixture(scope="module")
+def result():
+    rig = load_rig()
+    rig = replace(rig, trajectory=replace(rig.trajectory, approach_s=0.5))
+    return run_bench(rig, Protocol.load(None, rig.node_ids), TINY)
+
+
+def test_every_always_measured_figure_has_reference_and_ratio(result):
+    figures = result["figures"]
+    for name, companions in ALWAYS.items():
+        for key in (name, *companions):
+            assert _positive_number(figures[key]), (key, figures.get(key))
+
+
+def test_figures_that_depend_on_the_machine_are_numbers_or_explained(result):
+    figures, notes = result["figures"], result["notes"]
+    for key, note_key in WHERE_AVAILABLE.items():
+        assert key in figures, key
+        assert _positive_number(figures[key]) or (figures[key] is None and notes.get(note_key)), key
+
+
+def test_control_step_for_every_registered_controller(result):
+    from mus_hil.control import CONTROLLERS
+
+    figures = result["figures"]
+    assert set(figures["step_us"]) == set(CONTROLLERS)
+    assert all(_positive_number(v) for v in figures["step_us"].values())
+    assert set(figures["step_share_of_cycle"]) == set(CONTROLLERS)
+    assert figures["step_reference_us"] == pytest.approx(1000.0)
+
+
+def test_targets_are_listed_with_verdicts(result):
+    assert [t["figure"] for t in result["targets"]] == [t[0] for t in TARGETS]
+    for target in result["targets"]:
+        assert target["met"] in (True, False, None)
+        assert (target["met"] is None) == (target["value"] is None)
+
+
+def test_result_is_strict_json_with_the_machine(result):
+    text = json.dumps(json_ready(result), allow_nan=False)
+    data = json.loads(text)
+    assert data["machine"]["cpus"] >= 1 and data["machine"]["python"]
+    assert data["figures"]["busload_percent"] == pytest.approx(result["figures"]["busload_percent"])
+
+
+def test_unwritable_json_path_fails_before_measuring(tmp_path):
+    (tmp_path / "dir").mkdir()
+    run = cli("bench", "--quick", "--json", str(tmp_path / "dir"), timeout=60)
+    assert run.returncode == 2 and "is a directory" in run.stderr and "Traceback" not in run.stderr
