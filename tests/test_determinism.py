@@ -20,9 +20,9 @@ from mus_hil.session import SessionObserver
 
 RIG = Path(__file__).resolve().parent / "data" / "determinism" / "rig.toml"
 DURATION = 1.0
-# sha256 of every CycleRecord of a 1 s direct JTF-PD run, recorded before the optimisation of
-# issue 7 (commit ccfe5ea).
-EXPECTED = "11c71c888eb7b99a8dc3003be3244f466222fe67af4167d4814dac497daee445"
+# sha256 of every CycleRecord of a 1 s direct JTF-PD run, recorded with the code before issue 7's
+# optimisation commits (main at 13925db with them reverted gives this digest, as does main).
+EXPECTED = "0a0e46d4a6efad1ecdf182a2b5581630f5ec45abb311a537942fd8ec8319ad2d"
 
 
 def _floats(h, values) -> None:
@@ -59,7 +59,9 @@ def direct_run_digest() -> str:
 
 
 def test_direct_run_is_bit_identical_to_the_recorded_one():
-    assert direct_run_digest() == EXPECTED
+    assert direct_run_digest() == EXPECTED, (
+        "a direct run's numbers changed. An optimisation must not change them; a deliberate change of "
+        "behaviour (plant, firmware, protocol, controller, loop) re-records EXPECTED: python tests/test_determinism.py")
 
 
 if __name__ == "__main__":
