@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Regenerate docs/results.md: run the experiments (JSON into runs/results/), then render.
+# Usage: scripts/results.sh [MUS_HIL_BIN]   (default: mus-hil on PATH). Takes ~5 minutes on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+MUS=${1:-mus-hil}
+PY=${PYTHON:-python3}
+OUT=runs/results
+mkdir -p "$OUT"
+"$MUS" experiment table1 --json "$OUT/table1_direct.json" --plots "$OUT/plots"
+"$MUS" experiment table1 --mode lockstep --json "$OUT/table1_lockstep.json"
+"$MUS" experiment table1 --duration 60 --json "$OUT/table1_60s.json"
+"$MUS" experiment table1 --seed 2 --json "$OUT/table1_seed2.json"
+"$MUS" experiment variants --json "$OUT/variants.json"
+"$MUS" experiment robustness --json "$OUT/robustness.json"
+"$PY" scripts/render_results.py "$OUT" docs/results.md
