@@ -42,7 +42,7 @@ ALWAYS = {
 WHERE_AVAILABLE = {
     "vcan_x_realtime": "vcan_x_realtime", "vcan_cycle_us": "vcan_x_realtime", "vcan_vs_direct": "vcan_x_realtime",
     "latency_p50_us": "latency_p99_us", "latency_p99_us": "latency_p99_us", "latency_max_us": "latency_p99_us",
-    "latency_added_percent": "latency_p99_us",
+    "latency_added_percent": "latency_p99_us", "latency_added_us": "latency_p99_us",
     "recorder_frames_per_s": "recorder_frames_per_s", "recorder_drops": "recorder_frames_per_s",
     "recorder_vs_bare_writer": "recorder_frames_per_s", "acd_step_us": "acd_step_us",
 }

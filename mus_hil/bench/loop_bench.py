@@ -64,7 +64,7 @@ def lockstep_in_process(rig: RigConfig, protocol: Protocol, *, mode: str, durati
     return _best(runs)
 
 
-def _repo_env() -> dict[str, str]:
+def repo_env() -> dict[str, str]:
     """The child processes import this very checkout, whatever the working directory."""
     root = str(Path(__file__).resolve().parents[2])
     env = dict(os.environ)
@@ -77,7 +77,7 @@ class _Child:
 
     def __init__(self, args: list[str], ready_prefix: str, timeout: float = 30.0) -> None:
         self.process = subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True, env=_repo_env())
+                                        text=True, env=repo_env())
         self.line = self.process.stdout.readline().strip()
         if not self.line.startswith(ready_prefix):
             err = self.process.stderr.read() if self.process.poll() is not None else ""

@@ -1,98 +1,78 @@
-"""Realtime loop lateness vs a bare timer loop on the same schedule, measured in the same run.
+"""Realtime loop lateness vs a bare timer loop, measured one after the other in the same bench run.
 
-Lateness of cycle k = the wall time at which SYNC k is handed to the bus minus its scheduled
-time t_0 + k·T (drift-free schedule, t_0 the first SYNC). The bare loop waits the same way as
-the session (monotonic clock, `time.sleep` for the remaining delay) and does nothing else, so
-the difference is what the service adds: feedback, control law, commands, the simulator thread.
+The realtime figures are the session's own (issue 5's timing): `mus-hil demo --mode realtime`
+in a child process, with the realtime process set-up it applies (SCHED_FIFO, locked memory, GC
+policy) and SYNC from the drift-free timer; lateness = SYNC handed to the bus minus its due time.
+The reference is `mus_hil.bench.bare_timer`: the same set-up, timer and histogram around an
+empty loop. Child processes keep SCHED_FIFO and mlockall out of the bench process itself.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
-from mus_hil.bench.timing import percentile
-from mus_hil.errors import MusHilError
-from mus_hil.protocol import Protocol
-from mus_hil.protocol.definition import COB_SYNC
+from mus_hil.bench.loop_bench import repo_env
 from mus_hil.rig import RigConfig
-from mus_hil.runs import RunOptions, run_simulated
+
+_QUANTILES = (("p50", "p50"), ("p99", "p99"), ("max", "max"))
 
 
-class _SyncClock:
-    """Wraps the session's port: notes the monotonic time each SYNC is handed on."""
-
-    def __init__(self, port) -> None:
-        self.port = port
-        self.times: list[float] = []
-
-    def send(self, frame) -> None:
-        if frame.arbitration_id == COB_SYNC:
-            self.times.append(time.monotonic())
-        self.port.send(frame)
-
-    def recv(self, timeout):
-        return self.port.recv(timeout)
+def _rig_args(rig: RigConfig) -> list[str]:
+    return ["--rig", rig.path] if rig.path and Path(rig.path).is_file() else []
 
 
-def lateness_us(times: list[float], period: float) -> list[float]:
-    origin = times[0]
-    return [(t - origin - k * period) * 1e6 for k, t in enumerate(times)]
+def realtime_run(rig: RigConfig, duration: float, timeout: float) -> dict:
+    """The demo's JSON result of a realtime run (simulator thread + controller, virtual bus)."""
+    with tempfile.TemporaryDirectory(prefix="mus_hil_bench_") as tmp:
+        out = Path(tmp) / "realtime.json"
+        run = subprocess.run([sys.executable, "-m", "mus_hil.cli", "demo", "--mode", "realtime",
+                              "--duration", f"{duration:g}", "--json", str(out), "--runs-dir", "none",
+                              "--status", "off", *_rig_args(rig)],
+                             capture_output=True, text=True, timeout=timeout, env=repo_env())
+        if not out.exists():
+            raise RuntimeError((run.stderr.strip().splitlines() or ["no output"])[-1])
+        return json.loads(out.read_text())
 
 
-def bare_timer_loop(cycles: int, period: float, *, clock: Callable[[], float] = time.monotonic,
-                    sleep: Callable[[float], None] = time.sleep) -> list[float]:
-    """Lateness (µs) of a loop that only waits for each slot of the schedule."""
-    times = []
-    next_slot = clock()
-    for _ in range(cycles):
-        delay = next_slot - clock()
-        if delay > 0:
-            sleep(delay)
-        times.append(clock())
-        next_slot += period
-    return lateness_us(times, period)
+def bare_loop(rig: RigConfig, cycles: int, timeout: float) -> dict:
+    run = subprocess.run([sys.executable, "-m", "mus_hil.bench.bare_timer", str(cycles), *_rig_args(rig)[1:]],
+                         capture_output=True, text=True, timeout=timeout, env=repo_env())
+    if run.returncode != 0:
+        raise RuntimeError((run.stderr.strip().splitlines() or ["no output"])[-1])
+    return json.loads(run.stdout.strip().splitlines()[-1])
 
 
-def realtime_loop(rig: RigConfig, protocol: Protocol, duration: float, bus: str) -> tuple[list[float], dict]:
-    holder: dict[str, _SyncClock] = {}
-
-    def hook(session) -> None:
-        holder["clock"] = session.port = _SyncClock(session.port)
-
-    result = run_simulated(rig, protocol, RunOptions(mode="realtime", duration=duration, bus=bus),
-                           session_hook=hook)
-    if not result.completed:
-        raise MusHilError(f"bench: realtime run stopped: {result.reason}")
-    return lateness_us(holder["clock"].times, rig.cycle_period), result.counters
-
-
-def _summary(prefix: str, values: list[float]) -> dict[str, float]:
-    return {f"{prefix}latency_p50_us": percentile(values, 0.50), f"{prefix}latency_p99_us": percentile(values, 0.99),
-            f"{prefix}latency_max_us": max(values), f"{prefix}latency_cycles": len(values)}
-
-
-def bench_realtime(rig: RigConfig, protocol: Protocol, *, duration: float, bus: str,
-                   notes: dict[str, str]) -> dict[str, object]:
-    """The realtime loop (simulator and controller in this process, virtual bus), then the bare
-    loop for as many cycles; the first 10 % of each is warm-up and left out. A realtime run that
-    stops early leaves the realtime figures empty (with the reason in `notes`)."""
+def bench_realtime(rig: RigConfig, *, duration: float, notes: dict[str, str]) -> dict[str, object]:
     cycles = round((rig.trajectory.approach_s + duration) / rig.cycle_period) + 1
+    timeout = 60 + 3 * cycles * rig.cycle_period
+    bare = bare_loop(rig, cycles, timeout)
+    out: dict[str, object] = {f"bare_latency_{k}_us": bare[key] for k, key in _QUANTILES}
+    out["bare_latency_cycles"] = bare["count"]
+    out["realtime_process_setup"] = bare["process_setup"]
+    empty = {f"latency_{k}_us": None for k, _ in _QUANTILES} | {
+        "latency_cycles": 0, "latency_added_percent": None, "latency_added_us": None,
+        "realtime_deadline_misses": None, "realtime_miss_fraction": None, "realtime_completed": False}
     try:
-        loop, counters = realtime_loop(rig, protocol, duration, bus)
-    except MusHilError as exc:
-        notes["latency_p99_us"] = str(exc)
-        loop, counters = [], {}
-    bare = bare_timer_loop(len(loop) or cycles, rig.cycle_period)
-    skip = len(bare) // 10
-    out = _summary("bare_", bare[skip:])
-    if loop:
-        out |= _summary("", loop[skip:])
-        out["latency_added_percent"] = 100.0 * (out["latency_p50_us"] - out["bare_latency_p50_us"]) \
-            / out["bare_latency_p50_us"]
-    else:
-        out |= {"latency_p50_us": None, "latency_p99_us": None, "latency_max_us": None, "latency_cycles": 0,
-                "latency_added_percent": None}
-    out["realtime_late_cycles"] = counters.get("late_cycles", 0)
-    out["realtime_deadline_misses"] = counters.get("deadline_misses", 0)
+        result = realtime_run(rig, duration, timeout)
+    except (RuntimeError, subprocess.TimeoutExpired, json.JSONDecodeError) as exc:
+        notes["latency_p99_us"] = f"realtime run failed: {exc}"
+        return out | empty
+    timing = result.get("timing") or {}
+    lateness = (timing.get("latency_us") or {}).get("sync_lateness")
+    if not lateness or not lateness.get("count"):
+        notes["latency_p99_us"] = f"realtime run gave no SYNC lateness ({result.get('reason', '?')})"
+        return out | empty
+    out |= {f"latency_{k}_us": lateness[key] for k, key in _QUANTILES}
+    out["latency_cycles"] = lateness["count"]
+    out["latency_added_us"] = lateness["p50"] - bare["p50"]
+    out["latency_added_percent"] = 100.0 * (lateness["p50"] - bare["p50"]) / bare["p50"] if bare["p50"] else None
+    out["realtime_deadline_misses"] = timing.get("deadline_misses")
+    out["realtime_miss_fraction"] = timing.get("miss_fraction")
+    out["realtime_completed"] = bool(result.get("completed"))
+    if not result.get("completed"):
+        notes["latency_p99_us"] = f"realtime run stopped early: {result.get('reason')}"
     return out

@@ -35,7 +35,10 @@ def _rows(f: dict) -> list[tuple[str, str, str, str]]:
     for q in ("p50", "p99", "max"):
         rows.append((f"realtime lateness {q} [us]", _num(f[f"latency_{q}_us"]),
                      f"bare loop {_num(f[f'bare_latency_{q}_us'])}", ""))
-    rows.append(("realtime adds to bare p50 [%]", _num(f["latency_added_percent"]), "", ""))
+    rows.append(("realtime adds to bare p50", f"{_num(f['latency_added_us'])} us",
+                 f"{_num(f['latency_added_percent'])} %", ""))
+    rows.append(("realtime deadline misses", _num(f["realtime_deadline_misses"]),
+                 f"of {_num(f['latency_cycles'])} cycles", _num(f["realtime_miss_fraction"])))
     rows.append(("recorder [frames/s]", _num(f["recorder_frames_per_s"]),
                  f"bare mcap {_num(f['recorder_reference_frames_per_s'])}", _num(f["recorder_vs_bare_writer"])))
     rows.append(("recorder drops", _num(f["recorder_drops"]), "", ""))

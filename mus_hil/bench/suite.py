@@ -108,8 +108,7 @@ def run_bench(rig: RigConfig, protocol: Protocol, options: BenchOptions,
     figures |= loop_bench.loop_figures("vcan", vcan, period, direct, in_process=False)
 
     progress("realtime lateness")
-    figures |= realtime_bench.bench_realtime(rig, protocol, duration=options.realtime_duration,
-                                             bus=f"virtual:mus_hil_bench_rt_{os.getpid()}", notes=notes)
+    figures |= realtime_bench.bench_realtime(rig, duration=options.realtime_duration, notes=notes)
 
     progress("recorder")
     figures |= recorder_bench.bench_recorder(rig, protocol, frames=options.recorder_frames, notes=notes)
