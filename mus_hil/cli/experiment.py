@@ -148,6 +148,11 @@ def _progress(done: int, total: int, spec, result: dict) -> None:
 
 def run_table1(args: argparse.Namespace) -> int:
     rig, controllers, settings, seed = _prepare(args)
+    if args.plots is not None:                      # an unusable plot directory fails before the runs
+        try:
+            args.plots.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"cannot create plot directory {args.plots}: {exc}") from None
     started = time.monotonic()
     specs = table1.table1_specs(controllers, mode=args.mode, duration=args.duration, seed=seed,
                                 rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
