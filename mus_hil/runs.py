@@ -6,6 +6,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 
 from mus_hil.control import make_controller
+from mus_hil.cpu_affinity import one_cpu
 from mus_hil.errors import ConfigError, MusHilError
 from mus_hil.ports import DirectLink, Port, TappedPort
 from mus_hil.protocol import Protocol
@@ -55,6 +56,8 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
                           "use virtual:NAME, socketcan:vcanN or a loopback remote: bridge")
     arm = _simulator(rig, protocol, options.mode, overrides)
     with ExitStack() as stack:
+        if options.mode == "lockstep":
+            stack.enter_context(one_cpu())     # first in, last out: the simulator thread inherits it
         sim_bus = open_bus(spec)
         stack.callback(sim_bus.shutdown)
         ctrl_bus = open_bus(spec)
