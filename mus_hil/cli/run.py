@@ -7,6 +7,7 @@ import argparse
 from mus_hil.cli.operations import RunContext, add_operations_options, attach_status_line, finish
 from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals
 from mus_hil.cli.report_table import format_table, result_dict
+from mus_hil.recording.run_recording import RunRecording, add_record_option
 from mus_hil.runs import RunOptions, run_on_bus
 
 
@@ -20,6 +21,7 @@ def register(subparsers) -> None:
     add_operations_options(parser)
     parser.add_argument("--allow-actuation", action="store_true",
                         help="required on a non-virtual bus: torque commands there move a real arm")
+    add_record_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -36,11 +38,14 @@ def run(args: argparse.Namespace) -> int:
         context.make_run_dir(args, rig)
         attach_status_line(session, args)
 
-    with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None):
-        result = run_on_bus(rig, protocol, options, session_hook=hook)
+    with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None), \
+            RunRecording.start(args, rig, protocol, recorded_by="run", bus=args.bus) as recording:
+        result = run_on_bus(rig, protocol, options, session_hook=hook,
+                            observer=recording.observer, tap=recording.tap)
+        recording.finish(result)
     print(format_table(result, args.controller))
     data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
                        period=rig.cycle_period)
     finish(args, context, data)
     print(data["verdict"])
-    return result.exit_code
+    return recording.exit_code(result.exit_code)

@@ -1,0 +1,100 @@
+"""python-can `.mcap` writer and reader, registered through python-can's plugin entry points
+(`can.io.message_writer` / `can.io.message_reader`), so `can.Logger("x.mcap")`,
+`can.LogReader("x.mcap")`, `python -m can.logger -f x.mcap` and `python -m can.player x.mcap`
+read and write mus_hil's raw-frame channel.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+from can.io.generic import MessageReader, SizedMessageWriter
+
+from mus_hil.errors import LogFileError
+from mus_hil.protocol import load_dbc_text
+from mus_hil.recording.decoding import FrameDecoder, load_database
+from mus_hil.recording.frame_logging import FrameChannels
+from mus_hil.recording.layout import DBC_MEDIA_TYPE, RUN_METADATA
+from mus_hil.recording.log_reader import RunLog
+from mus_hil.recording.log_writer import LogWriter
+from mus_hil.recording.raw_frame import RawFrame
+from mus_hil.recording.run_info import RunInfo
+
+
+def to_raw(msg: can.Message, *, sender: str = "unknown", bus: str | None = None) -> RawFrame:
+    return RawFrame(
+        log_time=round(msg.timestamp * 1e9), arbitration_id=msg.arbitration_id, data=bytes(msg.data),
+        direction="rx" if msg.is_rx else "tx", sender=sender,
+        bus=bus if bus is not None else ("" if msg.channel is None else str(msg.channel)),
+        is_extended=msg.is_extended_id, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
+        error_state_indicator=msg.error_state_indicator, is_remote=msg.is_remote_frame,
+        is_error=msg.is_error_frame)
+
+
+def to_message(raw: RawFrame, *, channel: Any = None) -> can.Message:
+    return can.Message(
+        timestamp=raw.timestamp, arbitration_id=raw.arbitration_id, is_extended_id=raw.is_extended,
+        is_remote_frame=raw.is_remote, is_error_frame=raw.is_error, channel=channel if channel is not None
+        else (raw.bus or None), dlc=len(raw.data), data=raw.data, is_fd=raw.is_fd, is_rx=raw.direction == "rx",
+        bitrate_switch=raw.bitrate_switch, error_state_indicator=raw.error_state_indicator, check=False)
+
+
+class McapWriter(SizedMessageWriter):
+    """Writes every message received to the raw-frame channel of a new MCAP file.
+
+    Synchronous (python-can calls writers from its Notifier thread). `dbc=PATH` also writes the
+    decoded channels and attaches the DBC.
+    """
+
+    def __init__(self, file, append: bool = False, compression: str = "zstd", dbc: str | None = None,
+                 **kwargs: Any) -> None:
+        if append:
+            raise ValueError("MCAP logs cannot be appended to; write a new file")
+        self._writer = LogWriter(file if not isinstance(file, Path) else str(file), compression=compression)
+        decoder = FrameDecoder(None)
+        info = {"recorded_by": "python-can"}
+        if dbc is not None:
+            source = load_dbc_text(dbc)
+            decoder = FrameDecoder(load_database(source))
+            self._writer.attach(Path(source.path).name, DBC_MEDIA_TYPE, source.text.encode(), 0)
+            info.update(dbc_attachment=Path(source.path).name, dbc_sha256=source.sha256)
+        self._writer.metadata(RUN_METADATA, RunInfo(**info).to_metadata())
+        self._channels = FrameChannels(self._writer, decoder)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._channels.write(to_raw(msg))
+
+    def file_size(self) -> int:
+        try:
+            return Path(self._writer.path).stat().st_size
+        except OSError:
+            return 0
+
+    def stop(self) -> None:
+        self._writer.close()
+
+
+class McapReader(MessageReader):
+    """Yields the raw-frame channel of an MCAP log as can.Message, in recorded order.
+
+    A log cut short yields what was recorded up to its last complete chunk.
+    """
+
+    def __init__(self, file, **kwargs: Any) -> None:
+        if not isinstance(file, (str, Path)):
+            raise LogFileError("the .mcap reader needs a file path")
+        self._log = RunLog(file)
+
+    def __iter__(self) -> Iterator[can.Message]:
+        for raw in self._log.raw_frames():
+            yield to_message(raw)
+
+    @property
+    def problem(self) -> str | None:
+        return self._log.problem
+
+    def stop(self) -> None:
+        """Nothing to release: each iteration opens and closes the file."""

@@ -1,0 +1,34 @@
+"""What a mus_hil log contains: topics, schema names, metadata and attachment names (DESIGN §7).
+
+Kept in one place so the writer, the readers and the docs agree.
+"""
+
+from __future__ import annotations
+
+FORMAT_VERSION = "1"
+PROFILE = ""                          # no ROS profile: JSON channels with JSON Schema
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+
+RAW_TOPIC = "/can/raw"                # one message per frame, both directions
+RAW_SCHEMA_NAME = "mus_hil/CanFrame"  # ROS can_msgs/Frame plus CAN FD and direction fields
+INTERNALS_TOPIC = "/controller/internals"
+INTERNALS_SCHEMA_NAME = "mus_hil/ControllerCycle"
+EVENTS_TOPIC = "/events"
+EVENTS_SCHEMA_NAME = "mus_hil/Event"
+
+RUN_METADATA = "mus_hil.run"          # written at the start: config needed to rebuild the run
+RESULT_METADATA = "mus_hil.result"    # written at the end: how the run ended
+RECORDING_METADATA = "mus_hil.recording"   # written at the end: frames, drops, decode errors
+
+DBC_MEDIA_TYPE = "text/x-dbc"
+RIG_MEDIA_TYPE = "application/toml"
+URDF_MEDIA_TYPE = "application/xml"
+
+# Message kinds the controller sends: replaying them onto a real bus moves the arm.
+CONTROLLER_KINDS = ("NMT", "SYNC", "JointCommand")
+
+
+def decoded_topic(kind: str, node_id: int | None) -> str:
+    """`/can/node1/JointState` for a node's message, `/can/SYNC` for a broadcast one."""
+    return f"/can/node{node_id}/{kind}" if node_id is not None else f"/can/{kind}"

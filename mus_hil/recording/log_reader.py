@@ -1,0 +1,209 @@
+"""Reading a log, complete or cut short, with mcap's stream reader.
+
+A log whose writer was killed has no summary or footer, and may end inside a chunk. The
+reader streams records in file order and stops cleanly at the first record it cannot read,
+so everything up to the last complete chunk is available and `problem` says why it stopped.
+A file that is not MCAP at all is a LogFileError.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata
+from mcap.stream_reader import StreamReader
+
+from mus_hil.errors import LogFileError
+from mus_hil.recording import raw_frame
+from mus_hil.recording.internals import LoggedCycle, parse_cycle
+from mus_hil.recording.layout import (
+    EVENTS_TOPIC, INTERNALS_TOPIC, RAW_TOPIC, RECORDING_METADATA, RESULT_METADATA, RUN_METADATA)
+from mus_hil.recording.raw_frame import RawFrame
+from mus_hil.recording.run_info import RunInfo
+
+try:  # the compressors mcap uses raise their own types on corrupt data
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - mcap depends on zstandard
+    ZstdError = McapError
+
+# What a damaged file can raise from inside mcap's record parsers.
+_DAMAGE = (McapError, ValueError, struct.error, ZstdError, RuntimeError, KeyError, IndexError, UnicodeDecodeError)
+
+
+class _ExactReads:
+    """A file wrapper whose short reads raise EndOfFile (mcap would parse a short chunk)."""
+
+    def __init__(self, file) -> None:
+        self.file = file
+        self.offset = 0
+
+    def read(self, n: int = -1) -> bytes:
+        data = self.file.read(n)
+        self.offset += len(data)
+        if n > 0 and len(data) < n:
+            raise EndOfFile()
+        return data
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    topic: str
+    log_time: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class LogAttachment:
+    name: str
+    media_type: str
+    data: bytes
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.data).hexdigest()
+
+    @property
+    def text(self) -> str:
+        return self.data.decode("utf-8")
+
+
+class RunLog:
+    """One log file. Opening scans it (attachments, metadata, where it ends); messages stream."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.attachments: dict[str, LogAttachment] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.library = ""
+        self.complete = False
+        self.problem: str | None = None
+        self.size = 0
+        self._scan()
+
+    # ---- opening ------------------------------------------------------------------------
+    def _open(self):
+        try:
+            return open(self.path, "rb")  # noqa: SIM115 - callers close
+        except FileNotFoundError:
+            raise LogFileError(f"log file not found: {self.path}") from None
+        except OSError as exc:
+            raise LogFileError(f"cannot read log {self.path}: {exc.strerror or exc}") from None
+
+    def _scan(self) -> None:
+        with self._open() as file:
+            self.size = os.fstat(file.fileno()).st_size
+            if self.size == 0:
+                raise LogFileError(f"{self.path} is empty, not an MCAP log")
+            stream = _ExactReads(file)
+            records = StreamReader(stream, emit_chunks=True).records
+            try:
+                header = next(records)
+            except InvalidMagic:
+                raise LogFileError(f"{self.path} is not an MCAP file (bad magic bytes)") from None
+            except _DAMAGE + (EndOfFile,):
+                raise LogFileError(f"{self.path} is not a readable MCAP file (no valid header)") from None
+            if not isinstance(header, Header):
+                raise LogFileError(f"{self.path} is not a readable MCAP file (no header record)")
+            self.library = header.library
+            try:
+                for record in records:
+                    if isinstance(record, Attachment):
+                        self.attachments[record.name] = LogAttachment(record.name, record.media_type,
+                                                                      bytes(record.data))
+                    elif isinstance(record, Metadata):
+                        self.metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Footer):
+                        self.complete = True
+            except EndOfFile:
+                self.problem = self._cut_short_text()
+            except _DAMAGE as exc:
+                self.problem = f"damaged record near byte {stream.offset} of {self.size} ({exc}); read up to there"
+            if not self.complete and self.problem is None:
+                self.problem = self._cut_short_text()
+
+    def _cut_short_text(self) -> str:
+        return (f"cut short: the file ends at byte {self.size} without the MCAP summary and footer "
+                "(the recorder was killed?); read up to the last complete chunk")
+
+    # ---- run description ---------------------------------------------------------------
+    @property
+    def cut_short(self) -> bool:
+        return not self.complete
+
+    @property
+    def run(self) -> RunInfo | None:
+        values = self.metadata.get(RUN_METADATA)
+        return RunInfo.from_metadata(values, str(self.path)) if values is not None else None
+
+    def _json_metadata(self, name: str) -> dict | None:
+        values = self.metadata.get(name)
+        if values is None:
+            return None
+        try:
+            return {k: json.loads(v) for k, v in values.items()}
+        except ValueError as exc:
+            raise LogFileError(f"{self.path}: malformed {name} metadata: {exc}") from None
+
+    @property
+    def result(self) -> dict | None:
+        """How the run ended (absent when cut short or not a controller run)."""
+        return self._json_metadata(RESULT_METADATA)
+
+    @property
+    def recording(self) -> dict | None:
+        """The recorder's own counts: frames, drops, decode errors (absent when cut short)."""
+        return self._json_metadata(RECORDING_METADATA)
+
+    # ---- messages ----------------------------------------------------------------------
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[LogMessage]:
+        """Messages in file order (= the order the recorder got them). Stops at damage and
+        records why in `problem`."""
+        wanted = set(topics) if topics is not None else None
+        with self._open() as file:
+            stream = _ExactReads(file)
+            channels: dict[int, str] = {}
+            try:
+                for record in StreamReader(stream, validate_crcs=True).records:
+                    if isinstance(record, Message):
+                        topic = channels.get(record.channel_id)
+                        if topic is not None and (wanted is None or topic in wanted):
+                            yield LogMessage(topic, record.log_time, record.data)
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record.topic
+                    elif isinstance(record, DataEnd):
+                        return
+            except EndOfFile:
+                self.problem = self.problem or self._cut_short_text()
+            except _DAMAGE as exc:
+                self.problem = f"damaged data near byte {stream.offset} of {self.size} ({exc}); read up to there"
+
+    def _parsed(self, topic: str, parse) -> Iterator:
+        for message in self.messages((topic,)):
+            try:
+                yield parse(json.loads(message.data), message.log_time)
+            except (ValueError, KeyError, TypeError) as exc:
+                raise LogFileError(f"{self.path}: malformed {topic} message at t={message.log_time} ns: "
+                                   f"{type(exc).__name__}: {exc}") from None
+
+    def raw_frames(self) -> Iterator[RawFrame]:
+        return self._parsed(RAW_TOPIC, raw_frame.decode)
+
+    def cycles(self) -> Iterator[LoggedCycle]:
+        return self._parsed(INTERNALS_TOPIC, parse_cycle)
+
+    def events(self) -> Iterator[tuple[int, str, str]]:
+        return self._parsed(EVENTS_TOPIC, lambda d, t: (t, d["kind"], d["message"]))
+
+    def topics(self) -> dict[str, int]:
+        """Message count per topic (one streaming pass)."""
+        counts: dict[str, int] = {}
+        for message in self.messages():
+            counts[message.topic] = counts.get(message.topic, 0) + 1
+        return counts

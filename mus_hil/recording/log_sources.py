@@ -1,0 +1,140 @@
+"""The protocol and rig a log was made with, from its attachments, checked against their hashes.
+
+A log replays, re-simulates and reports with the exact DBC and rig file it was recorded with.
+Giving another DBC or rig is allowed where it is harmless (report decodes with it and says so)
+and refused where it would make the answer meaningless (resim).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from mus_hil.errors import ConfigError, LogFileError
+from mus_hil.protocol import DbcSource, Protocol, load_dbc_text
+from mus_hil.recording.decoding import load_database
+from mus_hil.recording.log_reader import RunLog
+from mus_hil.rig import RigConfig, load_rig
+
+
+def _sha(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class SourceCheck:
+    """Where a DBC or rig file came from and whether it is the one the log was made with."""
+
+    what: str                      # "DBC" | "rig"
+    used: str                      # "attached" | a path | "packaged"
+    sha256: str
+    logged_sha256: str             # from the log's metadata ("" when the log names none)
+    attachment_intact: bool | None  # attachment hash == metadata hash (None: nothing attached)
+    matches_packaged: bool | None = None
+
+    @property
+    def matches_log(self) -> bool:
+        return not self.logged_sha256 or self.sha256 == self.logged_sha256
+
+    def notes(self) -> list[str]:
+        out = []
+        if self.attachment_intact is False:
+            out.append(f"WARNING: the attached {self.what} does not match the hash in the log's metadata "
+                       "(attachment damaged)")
+        if not self.matches_log:
+            out.append(f"WARNING: the log was made with {self.what} sha256 {self.logged_sha256[:12]}, "
+                       f"but {self.used} has sha256 {self.sha256[:12]}: hash mismatch")
+        if self.matches_packaged is False:
+            out.append(f"note: the log's {self.what} (sha256 {self.sha256[:12]}) differs from the packaged one: "
+                       "this log was made with another protocol")
+        return out
+
+    def as_dict(self) -> dict:
+        return {"used": self.used, "sha256": self.sha256, "logged_sha256": self.logged_sha256,
+                "attachment_intact": self.attachment_intact, "matches_log": self.matches_log,
+                "matches_packaged": self.matches_packaged}
+
+
+def _node_ids_from_dbc(database) -> tuple[int, ...]:
+    ids = sorted({int(m.group(1)) for msg in database.messages
+                  if (m := re.fullmatch(r"JointState_(\d+)", msg.name))})
+    return tuple(ids)
+
+
+def _protocol_from_source(source: DbcSource, node_ids: tuple[int, ...]) -> Protocol:
+    database = load_database(source)
+    return Protocol(database, node_ids or _node_ids_from_dbc(database), source)
+
+
+def log_protocol(log: RunLog, dbc: Path | None = None, *, strict: bool = False) -> tuple[Protocol, SourceCheck]:
+    """The protocol to decode `log` with: its attached DBC, or `dbc` when given.
+
+    strict: a DBC other than the logged one, or a damaged attachment, is an error.
+    """
+    run = log.run
+    logged_sha = run.dbc_sha256 if run else ""
+    attachment = log.attachments.get(run.dbc_attachment) if run and run.dbc_attachment else None
+    intact = None if attachment is None else (not logged_sha or attachment.sha256 == logged_sha)
+    if strict and intact is False:
+        raise LogFileError(f"{log.path}: the attached DBC does not match the sha256 in the log's metadata "
+                           "(attachment damaged)")
+    packaged = load_dbc_text(None)
+    if dbc is not None:
+        source = load_dbc_text(dbc)
+        used = str(dbc)
+        if strict and logged_sha and source.sha256 != logged_sha:
+            raise ConfigError(f"hash mismatch: {log.path} was made with DBC sha256 {logged_sha[:12]}, "
+                              f"{dbc} has sha256 {source.sha256[:12]}; re-simulating with another protocol "
+                              "cannot reproduce the run. Omit --dbc to use the DBC attached to the log")
+    elif attachment is not None:
+        source = DbcSource(f"{log.path}!{attachment.name}", attachment.text, _sha(attachment.text))
+        used = "attached"
+    elif strict:
+        raise LogFileError(f"{log.path} has no DBC attached; name the protocol it was made with (--dbc)")
+    else:
+        source = packaged
+        used = "packaged"
+    node_ids = run.node_ids if run else ()
+    check = SourceCheck("DBC", used, source.sha256, logged_sha, intact, source.sha256 == packaged.sha256)
+    return _protocol_from_source(source, node_ids), check
+
+
+@contextmanager
+def log_rig(log: RunLog, rig_path: Path | None = None, *, strict: bool = False) -> Iterator[tuple[RigConfig, SourceCheck]]:
+    """The rig the log was made with (attached rig file and URDF, materialised in a temporary
+    directory for as long as the context lasts, since controllers may read the URDF)."""
+    run = log.run
+    logged_sha = run.rig_sha256 if run else ""
+    attachment = log.attachments.get(run.rig_attachment) if run and run.rig_attachment else None
+    intact = None if attachment is None else (not logged_sha or attachment.sha256 == logged_sha)
+    if strict and intact is False:
+        raise LogFileError(f"{log.path}: the attached rig file does not match the sha256 in the log's metadata "
+                           "(attachment damaged)")
+    if rig_path is not None:
+        rig = load_rig(rig_path)
+        if strict and logged_sha and rig.sha256 != logged_sha:
+            raise ConfigError(f"hash mismatch: {log.path} was made with rig file sha256 {logged_sha[:12]}, "
+                              f"{rig_path} has sha256 {rig.sha256[:12]}. Omit --rig to use the attached one")
+        yield rig, SourceCheck("rig", str(rig_path), rig.sha256, logged_sha, intact)
+        return
+    if attachment is None:
+        raise LogFileError(f"{log.path} has no rig file attached; name the rig it was made with (--rig)")
+    with tempfile.TemporaryDirectory(prefix="mus_hil_log_") as tmp:
+        directory = Path(tmp)
+        rig_file = directory / Path(attachment.name).name
+        rig_file.write_bytes(attachment.data)
+        urdf = Path(run.urdf_attachment) if run.urdf_attachment else None
+        if urdf is not None and not urdf.is_absolute() and ".." not in urdf.parts \
+                and run.urdf_attachment in log.attachments:
+            (directory / urdf).parent.mkdir(parents=True, exist_ok=True)
+            (directory / urdf).write_bytes(log.attachments[run.urdf_attachment].data)
+        try:
+            rig = load_rig(rig_file)
+        except ConfigError as exc:
+            raise LogFileError(f"{log.path}: the attached rig file does not load: {exc}") from None
+        yield rig, SourceCheck("rig", "attached", rig.sha256, logged_sha, intact)
