@@ -9,8 +9,9 @@ import sys
 from mus_hil.errors import MusHilError
 
 # Subcommand modules under mus_hil.cli; each defines register(subparsers).
-COMMANDS = ("demo", "run", "busload", "bridge", "gen_dbc", "experiment", "bench")
-# argparse names: module gen_dbc registers "gen-dbc".
+COMMANDS = ("demo", "run", "busload", "bridge", "gen_dbc", "experiment", "bench",
+            "record", "replay", "resim", "report", "export_log", "import_log")
+# argparse names: module gen_dbc registers "gen-dbc"; export_log and import_log "export" and "import".
 
 
 def build_parser() -> argparse.ArgumentParser:

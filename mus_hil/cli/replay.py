@@ -1,0 +1,102 @@
+"""`mus-hil replay`: send a log's frames onto a bus with their original timing."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from mus_hil.cli.options import positive_float, write_json
+
+REPLAY_SWITCH_INTERVAL_S = 0.0005     # assumption: 0.5 ms, see run()
+
+
+def can_id(text: str) -> list[int]:
+    """`0x181`, `385`, or a comma list of them."""
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            value = int(part, 0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a CAN id: {part!r} (use 0x181 or 385)") from None
+        if not 0 <= value <= 0x1FFF_FFFF:
+            raise argparse.ArgumentTypeError(f"CAN id out of range: {part!r}")
+        out.append(value)
+    return out
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "replay", help="replay a log onto a bus with its original timing",
+        description="Drift-free: each frame is due at start + (t - t0) / speed on one monotonic clock. "
+                    "Controller-direction frames (NMT, SYNC, JointCommand) and ids the log's DBC does not "
+                    "know are refused on a non-virtual bus unless --allow-actuation is given.")
+    parser.add_argument("file", type=Path, metavar="FILE.mcap")
+    parser.add_argument("--bus", required=True, help="bus spec INTERFACE:CHANNEL[?key=value&...]")
+    parser.add_argument("--speed", type=positive_float, default=1.0, help="time scale (2 = twice as fast)")
+    parser.add_argument("--ids", type=can_id, nargs="+", default=None, metavar="ID",
+                        help="only these ids (0x181 385 or 0x181,0x182)")
+    parser.add_argument("--direction", choices=("node", "controller", "all"), default="all",
+                        help="only frames sent by the nodes, or by the controller (default: all)")
+    parser.add_argument("--loop", action="store_true", help="repeat until SIGINT/SIGTERM")
+    parser.add_argument("--allow-actuation", action="store_true",
+                        help="allow controller-direction frames on a non-virtual bus: they move a real arm")
+    parser.add_argument("--dbc", type=Path, default=None, help="classify ids with this DBC instead of the attached one")
+    parser.add_argument("--json", type=Path, default=None, help="write the timing figures as JSON")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mus_hil.recording.can_plugin import to_message  # noqa: PLC0415
+    from mus_hil.recording.decoding import FrameDecoder  # noqa: PLC0415
+    from mus_hil.recording.log_reader import RunLog  # noqa: PLC0415
+    from mus_hil.recording.log_sources import log_protocol  # noqa: PLC0415
+    from mus_hil.recording.replay import Selection, check_actuation, prefetched, replay, selected  # noqa: PLC0415
+    from mus_hil.transport import open_bus, parse_bus_spec  # noqa: PLC0415
+
+    log = RunLog(args.file)
+    protocol, dbc_check = log_protocol(log, args.dbc)
+    for note in dbc_check.notes():
+        print(note)
+    decoder = FrameDecoder(protocol.database)
+    ids = frozenset(i for group in args.ids for i in group) if args.ids else None
+    selection = Selection(ids, args.direction)
+    spec = parse_bus_spec(args.bus)
+    frames = lambda: selected(log.raw_frames(), selection, decoder)  # noqa: E731
+    counts = check_actuation(frames(), decoder, spec.text, virtual=spec.is_virtual, allow=args.allow_actuation)
+    if not sum(counts.values()):
+        print("nothing to replay: no frame matches the selection")
+        return 0
+    print(f"replaying {sum(counts.values())} frames ({counts['node']} node, {counts['controller']} controller, "
+          f"{counts['unknown']} unknown) onto {spec.text} at x{args.speed:g}" + (", looping" if args.loop else ""),
+          flush=True)
+    bus = open_bus(spec)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    # The sender waits on the GIL while the reader thread parses; a short switch interval bounds
+    # that wait (5 ms by default). This process does nothing else, so the global setting is ours.
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(REPLAY_SWITCH_INTERVAL_S)
+    try:
+        stats = replay(lambda: prefetched(frames()), lambda raw: bus.send(to_message(raw, channel=None)),
+                       speed=args.speed, loop=args.loop, stop=stop)
+    finally:
+        sys.setswitchinterval(switch)
+        for s, h in previous.items():
+            signal.signal(s, h)
+        bus.shutdown()
+    summary = stats.summary()
+    print(f"sent {stats.sent} frames in {stats.wall_s:.3f} s ({stats.loops} pass{'es' if stats.loops != 1 else ''}"
+          f"{', stopped' if stats.stopped else ''}); lateness mean {summary['lateness_mean_us']:.0f} us, "
+          f"p99 {summary['lateness_p99_us']:.0f} us, max {summary['lateness_max_us']:.0f} us, "
+          f"last frame {summary['final_lateness_us']:.0f} us")
+    if log.problem:
+        print(f"note: {log.problem}")
+    write_json(args.json, json.loads(json.dumps(summary)))
+    return 0

@@ -1,0 +1,62 @@
+"""Control cycles as they appear on the bus: SYNC k, the nodes' JointState, the controller's
+JointCommand batch. Pure: works on any log, including a passive recording of a real rig.
+
+Mirrors the session's cycle semantics (DESIGN §4): the feedback of cycle k is the newest
+JointState of each node seen between SYNC k and the first command of cycle k; the commands of
+cycle k are the first TORQUE-mode JointCommand per node after that SYNC. Later commands in the
+same interval (the safe stop's zero-torque IDLE batch) are kept apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+from mus_hil.errors import FrameError
+from mus_hil.protocol import CommandMode, JointCommand, JointState, Protocol, Sync
+from mus_hil.recording.raw_frame import RawFrame
+
+
+@dataclass
+class BusCycle:
+    index: int                                    # 0 for the first SYNC of the log
+    sync_time: int                                # ns
+    sync_counter: int
+    states: dict[int, JointState] = field(default_factory=dict)
+    commands: dict[int, tuple[RawFrame, JointCommand]] = field(default_factory=dict)
+    other_commands: list[tuple[RawFrame, JointCommand]] = field(default_factory=list)
+
+
+def bus_cycles(frames: Iterable[RawFrame], protocol: Protocol) -> Iterator[BusCycle]:
+    """Cycles in log order. Frames before the first SYNC (start-up) are skipped."""
+    node_count = len(protocol.node_ids)
+    current: BusCycle | None = None
+    index = 0
+    for raw in frames:
+        if raw.is_error or raw.is_remote or raw.is_extended:
+            continue
+        kind = protocol.kind_of(raw.arbitration_id)
+        if kind is None or kind[0] not in ("SYNC", "JointState", "JointCommand"):
+            continue
+        try:
+            message = protocol.decode(raw.arbitration_id, raw.data)
+        except FrameError:
+            continue
+        if isinstance(message, Sync):
+            if current is not None:
+                yield current
+            current = BusCycle(index, raw.log_time, message.counter)
+            index += 1
+        elif current is None:
+            continue
+        elif isinstance(message, JointState):
+            if not current.commands:
+                current.states[message.node_id] = message
+        elif isinstance(message, JointCommand):
+            batch_open = len(current.commands) < node_count and message.node_id not in current.commands
+            if message.mode == CommandMode.TORQUE and batch_open:
+                current.commands[message.node_id] = (raw, message)
+            else:
+                current.other_commands.append((raw, message))
+    if current is not None:
+        yield current

@@ -1,0 +1,220 @@
+"""Replaying a log's frames: selection, the actuation guard, and drift-free timing.
+
+Every frame is scheduled against one monotonic start time (start + (t_i - t_0) / speed), never
+by sleeping the gap since the previous frame, so lateness does not accumulate over long logs.
+Frames go out in recorded order; a frame whose time has passed is sent at once.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+from array import array
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+
+from mus_hil.errors import ConfigError
+from mus_hil.recording.decoding import FrameDecoder
+from mus_hil.recording.raw_frame import RawFrame
+
+DIRECTIONS = ("node", "controller", "all")
+START_LEAD_S = 0.02        # first frame this long after start, so it is not late by set-up work
+
+
+def prefetched(frames: Iterable[RawFrame], size: int = 100_000, warmup: int = 20_000) -> Iterator[RawFrame]:
+    """Read ahead on a thread: decompressing and parsing a chunk takes tens of ms, which must
+    not delay the frames due meanwhile. Bounded, so a long log is never all in memory; the first
+    frame is handed out once `warmup` frames (several chunks) are buffered."""
+    buffer: queue.Queue = queue.Queue(maxsize=size)
+    done = object()
+    quit_event = threading.Event()
+    ready = threading.Event()
+    failure: list[BaseException] = []
+
+    def fill() -> None:
+        try:
+            for count, raw in enumerate(frames, start=1):
+                while not quit_event.is_set():
+                    try:
+                        buffer.put(raw, timeout=0.1)
+                        break
+                    except queue.Full:
+                        ready.set()
+                if quit_event.is_set():
+                    return
+                if count >= warmup:
+                    ready.set()
+        except BaseException as exc:  # noqa: BLE001 - re-raised on the consumer's thread
+            failure.append(exc)
+        ready.set()
+        buffer.put(done)
+
+    thread = threading.Thread(target=fill, name="replay-reader", daemon=True)
+    thread.start()
+    ready.wait()
+    try:
+        while True:
+            item = buffer.get()
+            if item is done:
+                if failure:
+                    raise failure[0]
+                return
+            yield item
+    finally:
+        quit_event.set()
+        while thread.is_alive():   # unblock a reader waiting for room, then let it end
+            try:
+                buffer.get_nowait()
+            except queue.Empty:
+                pass
+            thread.join(0.05)
+
+
+@dataclass(frozen=True)
+class Selection:
+    ids: frozenset[int] | None = None     # None: every id
+    direction: str = "all"                # node | controller | all (by sender)
+
+    def __post_init__(self) -> None:
+        if self.direction not in DIRECTIONS:
+            raise ConfigError(f"--direction must be one of {', '.join(DIRECTIONS)}, got {self.direction!r}")
+
+
+def sender_of(raw: RawFrame, decoder: FrameDecoder) -> str:
+    if raw.sender != "unknown":
+        return raw.sender
+    return decoder.info(raw.arbitration_id, raw.is_extended).sender
+
+
+def selected(frames: Iterable[RawFrame], selection: Selection, decoder: FrameDecoder) -> Iterator[RawFrame]:
+    """The frames to send: no error frames (a controller cannot send those), then the filters."""
+    for raw in frames:
+        if raw.is_error:
+            continue
+        if selection.ids is not None and raw.arbitration_id not in selection.ids:
+            continue
+        if selection.direction != "all" and sender_of(raw, decoder) != selection.direction:
+            continue
+        yield raw
+
+
+def check_actuation(frames: Iterable[RawFrame], decoder: FrameDecoder, bus_text: str, *, virtual: bool,
+                    allow: bool) -> dict[str, int]:
+    """Count the selection by sender; refuse controller (and unknown) frames onto a real bus."""
+    counts = {"controller": 0, "node": 0, "unknown": 0}
+    names: set[str] = set()
+    for raw in frames:
+        sender = sender_of(raw, decoder)
+        counts[sender] += 1
+        if sender != "node" and len(names) < 6:
+            names.add(decoder.info(raw.arbitration_id, raw.is_extended).name)
+    risky = counts["controller"] + counts["unknown"]
+    if risky and not virtual and not allow:
+        what = []
+        if counts["controller"]:
+            what.append(f"{counts['controller']} controller-direction frames (NMT, SYNC, JointCommand)")
+        if counts["unknown"]:
+            what.append(f"{counts['unknown']} frames with ids the log's DBC does not know")
+        raise ConfigError(
+            f"refusing to replay {' and '.join(what)} ({', '.join(sorted(names))}) onto {bus_text}: it is "
+            "not a virtual bus, and these frames would command a real arm. Replay the nodes' frames only "
+            "(--direction node), or pass --allow-actuation when the arm is safe to move")
+    return counts
+
+
+class Lateness:
+    """Send time minus scheduled time, summarised in constant memory (1 us histogram up to 1 s)."""
+
+    BINS = 1_000_000
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.total = 0.0
+        self.max = 0.0
+        self.last = math.nan
+        self._hist = array("l", bytes(8 * (self.BINS + 1)))
+
+    def add(self, seconds: float) -> None:
+        self.count += 1
+        self.total += seconds
+        self.max = max(self.max, seconds)
+        self.last = seconds
+        self._hist[min(self.BINS, max(0, int(seconds * 1e6)))] += 1
+
+    def quantile_us(self, q: float) -> float:
+        if not self.count:
+            return math.nan
+        target = q * self.count
+        seen = 0
+        for index, n in enumerate(self._hist):
+            seen += n
+            if seen >= target:
+                return float(index)
+        return float(self.BINS)
+
+    def as_dict(self) -> dict:
+        return {"lateness_mean_us": self.total / self.count * 1e6 if self.count else math.nan,
+                "lateness_p50_us": self.quantile_us(0.5), "lateness_p99_us": self.quantile_us(0.99),
+                "lateness_max_us": self.max * 1e6, "final_lateness_us": self.last * 1e6}
+
+
+@dataclass
+class ReplayStats:
+    sent: int = 0
+    loops: int = 0
+    wall_s: float = 0.0
+    log_span_s: float = 0.0
+    stopped: bool = False
+    lateness: Lateness = field(default_factory=Lateness, repr=False)
+
+    def summary(self) -> dict:
+        return {"sent": self.sent, "loops": self.loops, "wall_s": self.wall_s, "log_span_s": self.log_span_s,
+                "stopped": self.stopped, **self.lateness.as_dict()}
+
+
+def replay(frames: Callable[[], Iterable[RawFrame]], send: Callable[[RawFrame], None], *, speed: float = 1.0,
+           loop: bool = False, stop: threading.Event | None = None, clock: Callable[[], float] = time.monotonic,
+           sleep: Callable[[float], None] = time.sleep) -> ReplayStats:
+    """Send `frames()` (called again for each loop) with their recorded spacing divided by `speed`."""
+    if not speed > 0 or math.isinf(speed):
+        raise ConfigError(f"--speed must be a positive number, got {speed!r}")
+    stop = stop or threading.Event()
+    stats = ReplayStats()
+    start: float | None = None        # set at the first frame: opening the log is not lateness
+    offset = 0.0                      # where this loop starts, in replay seconds after `start`
+    began = clock()
+    while not stop.is_set():
+        t0 = last_t = None
+        gaps = 0
+        for raw in frames():
+            if stop.is_set():
+                break
+            if start is None:
+                start = clock() + START_LEAD_S
+            if t0 is None:
+                t0 = raw.log_time
+            due = start + offset + (raw.log_time - t0) / 1e9 / speed
+            delay = due - clock()
+            if delay > 0:
+                sleep(delay)
+            now = clock()
+            send(raw)
+            stats.lateness.add(now - due)
+            stats.sent += 1
+            if last_t is not None:
+                gaps += 1
+            last_t = raw.log_time
+        if t0 is None:
+            break                     # nothing selected
+        stats.loops += 1
+        span = (last_t - t0) / 1e9
+        stats.log_span_s = span
+        if not loop:
+            break
+        # The next pass starts one mean frame spacing after this one's last frame.
+        offset += (span + (span / gaps if gaps else 0.001)) / speed
+    stats.stopped = stop.is_set()
+    stats.wall_s = clock() - began
+    return stats
