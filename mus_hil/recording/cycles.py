@@ -1,7 +1,9 @@
 """Control cycles as they appear on the bus: SYNC k, the nodes' JointState, the controller's
 JointCommand batch. Pure: works on any log, including a passive recording of a real rig.
 
-Mirrors the session's cycle semantics (DESIGN §4): the feedback of cycle k is the newest
+Mirrors the session's cycle semantics (DESIGN §4). Cycles count from the first SYNC after the
+NMT start command (the pre-flight SYNCs before it are not control cycles; a log without an NMT
+start counts from its first SYNC). The feedback of cycle k is the newest
 JointState of each node seen between SYNC k and the first command of cycle k; the commands of
 cycle k are the first TORQUE-mode JointCommand per node after that SYNC. Later commands in the
 same interval (the safe stop's zero-torque IDLE batch) are kept apart.
@@ -13,8 +15,13 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 from mus_hil.errors import FrameError
-from mus_hil.protocol import CommandMode, JointCommand, JointState, Protocol, Sync
+from mus_hil.protocol import CommandMode, JointCommand, JointState, Nmt, NmtCommand, Protocol, Sync
 from mus_hil.recording.raw_frame import RawFrame
+
+
+# A session's pre-flight sends a few SYNCs before NMT start; a log that has this many SYNCs and
+# no NMT start (a passive recording started mid-run) counts its cycles from its first SYNC.
+PREFLIGHT_LIMIT = 1000
 
 
 @dataclass
@@ -28,21 +35,34 @@ class BusCycle:
 
 
 def bus_cycles(frames: Iterable[RawFrame], protocol: Protocol) -> Iterator[BusCycle]:
-    """Cycles in log order. Frames before the first SYNC (start-up) are skipped."""
+    """Cycles in log order. Start-up frames are skipped."""
     node_count = len(protocol.node_ids)
     current: BusCycle | None = None
+    pending: list[BusCycle] = []      # cycles before any NMT start: yielded only if none comes
+    started = False
     index = 0
     for raw in frames:
         if raw.is_error or raw.is_remote or raw.is_extended:
             continue
         kind = protocol.kind_of(raw.arbitration_id)
-        if kind is None or kind[0] not in ("SYNC", "JointState", "JointCommand"):
+        if kind is None or kind[0] not in ("SYNC", "JointState", "JointCommand", "NMT"):
             continue
         try:
             message = protocol.decode(raw.arbitration_id, raw.data)
         except FrameError:
             continue
+        if isinstance(message, Nmt):
+            if message.command == NmtCommand.START and not started:
+                started = True
+                current, pending, index = None, [], 0
+            continue
         if isinstance(message, Sync):
+            if current is not None and not started:
+                pending.append(current)
+                current = None
+            if len(pending) > PREFLIGHT_LIMIT:   # no NMT start in sight: not a session's log
+                yield from pending
+                pending, started = [], True
             if current is not None:
                 yield current
             current = BusCycle(index, raw.log_time, message.counter)
@@ -58,5 +78,6 @@ def bus_cycles(frames: Iterable[RawFrame], protocol: Protocol) -> Iterator[BusCy
                 current.commands[message.node_id] = (raw, message)
             else:
                 current.other_commands.append((raw, message))
+    yield from pending
     if current is not None:
         yield current

@@ -105,17 +105,19 @@ def _metrics_from_frames(log: RunLog, protocol: Protocol, rig: RigConfig) -> tup
     return (metrics if cycles else None), cycles
 
 
-def _end_of_run(log: RunLog, events) -> tuple[bool, str, int | None, dict, float]:
+def _end_of_run(log: RunLog, events, cycles: int, metrics: TrackingMetrics) -> RunResult:
+    """The run's result: as the live run stored it, else from its stop event, else unknown."""
     live = log.result
     if live is not None:
-        return (bool(live.get("completed")), str(live.get("reason", "")), live.get("exit_code"),
-                dict(live.get("counters") or {}), float(live.get("wall_time_s") or 0.0))
+        return RunResult(bool(live.get("completed")), str(live.get("reason", "")), live.get("exit_code"),
+                         cycles, metrics, dict(live.get("counters") or {}), float(live.get("wall_time_s") or 0.0),
+                         dict(live.get("timing") or {}))
     stops = [m for _, kind, m in events if kind == "stop"]
     if stops:
-        return stops[-1] == "run complete", stops[-1], None, {}, 0.0
+        return RunResult(stops[-1] == "run complete", stops[-1], None, cycles, metrics)
     if log.cut_short:
-        return False, "unknown: the log ends before the run did", None, {}, 0.0
-    return True, "no run result in the log (not recorded by the controller)", None, {}, 0.0
+        return RunResult(False, "unknown: the log ends before the run did", None, cycles, metrics)
+    return RunResult(True, "no run result in the log (not recorded by the controller)", None, cycles, metrics)
 
 
 def build_report(log: RunLog, *, dbc: Path | None = None, rig_path: Path | None = None) -> LogReport:
@@ -138,8 +140,7 @@ def build_report(log: RunLog, *, dbc: Path | None = None, rig_path: Path | None 
                        controller=(run.controller if run else "") or "unknown", mode=(run.mode if run else ""),
                        duration=(run.duration_s if run else 0.0), period=period, events=events)
     if metrics is not None:
-        completed, reason, exit_code, counters, wall = _end_of_run(log, events)
-        report.result = RunResult(completed, reason, exit_code, cycles, metrics, counters, wall)
+        report.result = _end_of_run(log, events, cycles, metrics)
         report.differences = _differences(report.run_dict(), log.result)
     return report
 

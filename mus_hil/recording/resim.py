@@ -95,19 +95,48 @@ class _Comparison:
             r.largest = divergence
 
 
+class _LoggedCycles:
+    """The internals channel, paired with bus cycles in order. A pair is trusted only when the
+    logged measurement equals the one decoded from the frames; records missing (drops) or
+    cycles without a record (realtime misses) are skipped over."""
+
+    WINDOW = 64
+
+    def __init__(self, cycles: Iterable[LoggedCycle]) -> None:
+        self._iter = iter(cycles)
+        self._ahead: list[LoggedCycle] = []
+        self.present = self._fill(1)
+
+    def _fill(self, n: int) -> bool:
+        while len(self._ahead) < n:
+            record = next(self._iter, None)
+            if record is None:
+                return bool(self._ahead)
+            self._ahead.append(record)
+        return True
+
+    def match(self, measurement: Measurement) -> LoggedCycle | None:
+        self._fill(self.WINDOW)
+        for i, record in enumerate(self._ahead):
+            if record.measurement == measurement:
+                del self._ahead[:i + 1]
+                return record
+        return None
+
+
 def resimulate(frames: Iterable[RawFrame], logged_cycles: Iterable[LoggedCycle], rig: RigConfig,
                protocol: Protocol, controller: str) -> ResimResult:
     law = make_controller(controller, rig)
     result = ResimResult(controller)
     compare = _Comparison(result)
-    by_cycle = {c.cycle: c for c in logged_cycles}
-    result.compared_floats = bool(by_cycle)
-    if not by_cycle:
+    logged_records = _LoggedCycles(logged_cycles)
+    result.compared_floats = logged_records.present
+    if not logged_records.present:
         result.notes.append("the log has no controller internals: reference recomputed from the rig's "
                             "trajectory, torques compared through their frame encoding")
     period = rig.cycle_period
     reference_of: RunReference | None = None
-    last: Measurement | None = None
+    last_torque: tuple[float, ...] | None = None
     without_commands: list[tuple[int, float]] = []
     final = -1
     for cycle in bus_cycles(frames, protocol):
@@ -115,19 +144,22 @@ def resimulate(frames: Iterable[RawFrame], logged_cycles: Iterable[LoggedCycle],
         t = cycle.index * period
         measurement = _measurement(cycle, rig)
         if measurement is None:
-            if last is None:
-                result.notes.append(f"cycle {cycle.index}: no feedback yet, skipped")
-                continue
-            result.notes.append(f"cycle {cycle.index}: feedback incomplete, the last measurement held")
-            measurement = last
-        last = measurement
-        if reference_of is None:     # the session builds it from the first cycle's measurement
+            # The session missed this cycle's feedback: it holds the last command, the law does not step.
+            if cycle.commands and last_torque is not None:
+                result.notes.append(f"cycle {cycle.index}: feedback incomplete, last command held")
+                _compare(cycle, t, last_torque, None, rig, protocol, compare, result)
+            continue
+        if reference_of is None:         # the session builds it from the first cycle's measurement
             reference_of = RunReference(SineTrajectory(rig.trajectory), measurement.position,
                                         rig.trajectory.approach_s)
-        logged = by_cycle.get(cycle.index)
-        if logged is None and by_cycle:
-            result.notes.append(f"cycle {cycle.index} is missing from the internals channel: reference recomputed")
-        reference = logged.reference if logged is not None else reference_of(t)[0]
+        logged = logged_records.match(measurement) if logged_records.present else None
+        if logged is not None:
+            t, reference = logged.time, logged.reference
+        else:
+            if logged_records.present:
+                result.notes.append(f"cycle {cycle.index}: no internals record with this feedback; "
+                                    "reference recomputed")
+            reference = reference_of(t)[0]
         result.cycles += 1
         try:
             torque = clamp_like_session(law.step(t, measurement, reference).torque, rig)
@@ -142,6 +174,7 @@ def resimulate(frames: Iterable[RawFrame], logged_cycles: Iterable[LoggedCycle],
             compare.add(Divergence(cycle.index, t, rig.node_ids[0], "controller error", None, None,
                                    "re-simulated torque is not finite (the session would have stopped)"))
             continue
+        last_torque = torque
         _compare(cycle, t, torque, logged, rig, protocol, compare, result)
     for index, t in without_commands:
         if index == final:
