@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         stats, reason = record_bus(bus, spec.text, args.file, rig, protocol, duration=args.duration, stop=stop,
-                                   on_started=lambda: print(f"recording {spec.text} to {args.file}", flush=True))
+                                   on_started=lambda _: print(f"recording {spec.text} to {args.file}", flush=True))
     finally:
         for s, h in previous.items():
             signal.signal(s, h)

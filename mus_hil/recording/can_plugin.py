@@ -6,6 +6,7 @@ read and write mus_hil's raw-frame channel.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,8 @@ from mus_hil.recording.log_reader import RunLog
 from mus_hil.recording.log_writer import LogWriter
 from mus_hil.recording.raw_frame import RawFrame
 from mus_hil.recording.run_info import RunInfo
+
+FLUSH_INTERVAL_S = 1.0      # as the recorder's -- assumption
 
 
 def to_raw(msg: can.Message, *, sender: str = "unknown", bus: str | None = None) -> RawFrame:
@@ -63,9 +66,14 @@ class McapWriter(SizedMessageWriter):
             info.update(dbc_attachment=Path(source.path).name, dbc_sha256=source.sha256)
         self._writer.metadata(RUN_METADATA, RunInfo(**info).to_metadata())
         self._channels = FrameChannels(self._writer, decoder)
+        self._writer.flush()
+        self._next_flush = time.monotonic() + FLUSH_INTERVAL_S
 
     def on_message_received(self, msg: can.Message) -> None:
         self._channels.write(to_raw(msg))
+        if time.monotonic() >= self._next_flush:      # bounds what a killed logger loses
+            self._writer.flush()
+            self._next_flush = time.monotonic() + FLUSH_INTERVAL_S
 
     def file_size(self) -> int:
         try:

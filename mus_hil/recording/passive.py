@@ -37,7 +37,7 @@ class RecorderListener(can.Listener):
 
 def record_bus(bus: can.BusABC, bus_text: str, path: Path, rig: RigConfig, protocol: Protocol, *,
                duration: float | None, stop: threading.Event,
-               on_started: Callable[[], None] | None = None, **options) -> tuple[RecordingStats, str]:
+               on_started: Callable[[Recorder], None] | None = None, **options) -> tuple[RecordingStats, str]:
     """Record until `duration` passes, `stop` is set, or the bus fails. Returns (stats, why it ended)."""
     attachments, names = rig_attachments(rig, protocol)
     info = RunInfo(recorded_by="record", bus=bus_text, node_ids=rig.node_ids, cycle_period_s=rig.cycle_period,
@@ -49,7 +49,7 @@ def record_bus(bus: can.BusABC, bus_text: str, path: Path, rig: RigConfig, proto
     reason = "duration reached"
     try:
         if on_started:
-            on_started()
+            on_started(recorder)
         deadline = None if duration is None else time.monotonic() + duration
         while True:
             remaining = 0.2 if deadline is None else min(0.2, deadline - time.monotonic())
