@@ -7,9 +7,9 @@ Two sources, picked by `[realtime] sync` in the rig file:
   before the deadline and spins the rest: on this VM `time.sleep` wakes ~100 µs late at the
   median and 0.3–0.75 ms late at the 99th percentile; with a 200 µs spin the median lateness is
   0 and p99 40–90 µs, for ~20 % of one core (measured, see docs/deploy.md). When the controller
-  wakes up more than half a period late it does not burst SYNCs to catch up: it skips to the
-  next slot still ahead and counts the skipped slots as deadline misses, so the nodes' sampling
-  stays on the grid.
+  wakes up more than half a period late it does not burst SYNCs to catch up: it goes on with the
+  latest slot less than half a period behind (or the next one ahead), counts the slots it gave
+  up as deadline misses, and the nodes' sampling stays on the grid.
 - **periodic** (SocketCAN; `auto` picks it there): python-can's `send_periodic`, which on
   SocketCAN is the kernel's broadcast manager (BCM), so SYNC timing does not depend on Python at
   all. The SYNC counter (1..240) must still increment: the BCM cannot change a byte by itself and
@@ -48,24 +48,42 @@ class DriftFreeTimer:
         self.late_limit = period / 2 if late_limit is None else late_limit
         self._origin = 0.0
         self._next = 0
+        self._started = False
 
     def start(self, now: float | None = None) -> None:
         """Slot 0 is due at `now` (default: the clock's now)."""
         self._origin = self.clock() if now is None else now
         self._next = 0
+        self._started = True
+
+    def resume(self) -> int:
+        """Go on with the same grid from the first slot not yet past (slots in between are not
+        misses: nobody needed them); starts the timer if needed. Returns that slot's index."""
+        if not self._started:
+            self.start()
+            return 0
+        self._next = max(self._next, math.ceil((self.clock() - self._origin) / self.period - 1e-9))
+        return self._next
 
     def next_slot(self) -> Slot:
         """Wait for the next slot's due time and return it (late slots are skipped, not bursted)."""
         index = self._next
-        due = self._origin + index * self.period
-        now = self.clock()
         skipped = 0
-        if now - due > self.late_limit:
-            ahead = math.floor((now - self._origin) / self.period) + 1
-            skipped = ahead - index
-            index = ahead
+        while True:
             due = self._origin + index * self.period
-        self._wait_until(due)
+            now = self.clock()
+            if now - due > self.late_limit:
+                # The latest slot if it is still less than late_limit behind, else the next one.
+                latest = math.floor((now - self._origin) / self.period)
+                if now - (self._origin + latest * self.period) > self.late_limit:
+                    latest += 1
+                skipped += latest - index
+                index = latest
+                due = self._origin + index * self.period
+            self._wait_until(due)
+            if self.clock() - due <= self.late_limit:
+                break
+            # Woke up too late for this slot after all (a stall in the sleep): give it up too.
         self._next = index + 1
         return Slot(index, due, skipped)
 

@@ -36,6 +36,14 @@ class TappedPort:
             self.tap.on_frame(frame, "rx", frame.timestamp or self.clock())
         return frame
 
+    @property
+    def periodic_in_kernel(self) -> bool:
+        return getattr(self.port, "periodic_in_kernel", False)
+
+    def start_periodic(self, frames: list[Frame], period: float):
+        # The periodic frames come back as received frames (and are tapped there).
+        return self.port.start_periodic(frames, period)
+
 
 class DirectLink:
     """The controller's Port wired straight to a node simulator: same encoded frames, no bus.

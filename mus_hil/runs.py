@@ -32,6 +32,13 @@ def _simulator(rig: RigConfig, protocol: Protocol, mode: str, overrides=None):
     return ArmSimulator(rig, protocol, mode=mode, overrides=overrides or SimOverrides())
 
 
+def _open_controller_bus(spec, rig: RigConfig, mode: str):
+    """The controller's bus. A periodic SYNC task sends from this very bus: on SocketCAN the
+    kernel loops those frames back to our raw socket; elsewhere we must receive our own frames."""
+    own = mode == "realtime" and rig.realtime.sync == "periodic" and spec.interface != "socketcan"
+    return open_bus(spec, receive_own_messages=own)
+
+
 def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
                   observer: SessionObserver | None = None, tap=None, overrides=None,
                   session_hook=None) -> RunResult:
@@ -60,7 +67,7 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
             stack.enter_context(one_cpu())     # first in, last out: the simulator thread inherits it
         sim_bus = open_bus(spec)
         stack.callback(sim_bus.shutdown)
-        ctrl_bus = open_bus(spec)
+        ctrl_bus = _open_controller_bus(spec, rig, options.mode)
         stack.callback(ctrl_bus.shutdown)
         runner = SimRunner(BusPort(sim_bus), arm)
         thread = start_in_thread(runner)
@@ -88,7 +95,7 @@ def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         raise ConfigError(f"{spec.text} is not a virtual bus: running the controller there moves a real "
                           "arm. Pass --allow-actuation to confirm.")
     law = make_controller(options.controller, rig)
-    bus = open_bus(spec)
+    bus = _open_controller_bus(spec, rig, options.mode)
     try:
         port: Port = BusPort(bus)
         if tap is not None:

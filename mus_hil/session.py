@@ -102,6 +102,7 @@ class ControllerSession:
         self._sync_epoch = 0.0                  # this cycle's SYNC on the frame clock; 0 = unknown
         self._periodic_task = None
         self._lockstep_index = 0
+        self._phase_first_slot = 0
         self._index = {n: i for i, n in enumerate(self.node_ids)}
         self._nmt_state: dict[int, int] = {}
         self._last_heard: dict[int, float] = {}
@@ -177,7 +178,8 @@ class ControllerSession:
             if self.wall() > deadline:
                 break
             timing = self._begin_cycle()
-            self._receive_states(self._feedback_deadline(timing))
+            self._receive_states(min(self._feedback_deadline(timing), deadline,
+                                     timing.sync + max(0.1, 2 * self.period)))
             latest.update((s.node_id, s) for s in self._states if s is not None)
         problems = [p for m in self.rig.modules
                     for p in node_problems(m, latest.get(m.node_id), self._status.get(m.node_id))]
@@ -249,10 +251,11 @@ class ControllerSession:
                            f"last: {timing.miss or 'controller woke up late'})")
 
     def _begin_phase(self) -> None:
-        """Restart cycle numbering (and the timer's grid) for the next phase of the run."""
+        """Restart cycle numbering for the next phase of the run (the timer's grid goes on)."""
         self._lockstep_index = 0
         self._sync_in.reset()
-        self._timer.start()
+        if self.sync_source == "timer":
+            self._phase_first_slot = self._timer.resume()
 
     def _begin_cycle(self) -> CycleTiming:
         """Start the next cycle: send SYNC (lockstep, timer) or wait for the next one (periodic)."""
@@ -260,7 +263,7 @@ class ControllerSession:
             return self._await_sync()
         if self.sync_source == "timer":
             slot = self._timer.next_slot()
-            index, due, skipped = slot.index, slot.due, slot.skipped
+            index, due, skipped = slot.index - self._phase_first_slot, slot.due, slot.skipped
         else:
             index, due, skipped = self._lockstep_index, NAN, 0
             self._lockstep_index += 1

@@ -95,6 +95,16 @@ def open_bus(spec: BusSpec | str, *, receive_own_messages: bool = False) -> can.
     return bus
 
 
+def reported_bus_state(bus: can.BusABC) -> str | None:
+    """bus.state where the interface really reports it (the base class always says ACTIVE)."""
+    if type(bus).state is can.BusABC.state:
+        return None
+    try:
+        return bus.state.name
+    except (NotImplementedError, AttributeError, can.CanError):
+        return None
+
+
 def to_message(frame: Frame) -> can.Message:
     return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
                        check=False)
@@ -111,6 +121,12 @@ class BusPort:
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self.error_frames = 0
+        # SocketCAN's send_periodic is the kernel's broadcast manager: timed without Python.
+        self.periodic_in_kernel = type(bus).__name__ == "SocketcanBus"
+
+    def start_periodic(self, frames: list[Frame], period: float):
+        """Send `frames` one per `period`, cycling, until the returned task's stop() (or shutdown)."""
+        return self.bus.send_periodic([to_message(f) for f in frames], period)
 
     def send(self, frame: Frame) -> None:
         self.bus.send(to_message(frame))

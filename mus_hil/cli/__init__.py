@@ -10,7 +10,7 @@ from mus_hil.errors import MusHilError
 
 # Subcommand modules under mus_hil.cli; each defines register(subparsers).
 COMMANDS = ("demo", "run", "busload", "bridge", "gen_dbc", "experiment", "bench",
-            "record", "replay", "resim", "report", "export_log", "import_log")
+            "record", "replay", "resim", "report", "export_log", "import_log", "check")
 # argparse names: module gen_dbc registers "gen-dbc"; export_log and import_log "export" and "import".
 
 

@@ -1,0 +1,235 @@
+"""Realtime mode without timing anything: deadline misses on a fake clock, the drift-free timer,
+the SYNC counter, the timing statistics, process set-up, and the periodic-SYNC path."""
+
+from __future__ import annotations
+
+import gc
+import math
+import random
+from dataclasses import replace
+
+import pytest
+
+from mus_hil.cycle_clock import DriftFreeTimer, SyncCounter
+from mus_hil.errors import EXIT_FAILED, EXIT_SAFE_STOP
+from mus_hil.protocol import CommandMode, Nmt, NmtCommand, Protocol
+from mus_hil.realtime_setup import Platform, apply_process_setup, gc_paused
+from mus_hil.rig import RealtimeConfig, load_rig
+from mus_hil.runs import RunOptions, run_simulated
+from mus_hil.timing import CycleTiming, LatencyHistogram, TimingStats
+
+from fake_nodes import FakeClock, fake_session, is_zero_idle, quick_rig
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return quick_rig(load_rig())
+
+
+@pytest.fixture(scope="module")
+def protocol(rig):
+    return Protocol.load(None, rig.node_ids)
+
+
+def with_safety(rig, **safety):
+    return replace(rig, safety=replace(rig.safety, **safety))
+
+
+def test_clean_realtime_run_has_no_misses(rig, protocol):
+    session, nodes, clock = fake_session(rig, protocol)
+    result = session.run()
+    assert result.completed and result.exit_code == 0, result.reason
+    slots = round((rig.trajectory.approach_s + 0.2) / rig.cycle_period) + 1
+    assert result.timing["cycles"] == slots and result.timing["deadline_misses"] == 0
+    # Drift-free: every loop SYNC went out exactly on the grid start + k*T of the fake clock.
+    times = nodes.sync_times()[-slots:]
+    assert all(abs((t - times[0]) - k * rig.cycle_period) < 1e-9 for k, t in enumerate(times))
+
+
+def test_isolated_feedback_misses_hold_the_last_command(rig, protocol):
+    session, nodes, _ = fake_session(rig, protocol, configure=lambda n: n.drop.update({40, 120}))
+    result = session.run()
+    assert result.completed and result.exit_code == 0, result.reason
+    assert result.timing["feedback_misses"] == 2 and result.timing["max_misses_in_a_row"] == 1
+    groups = nodes.commands_after_each_sync()
+    for n in (40, 120):
+        before, held = groups[n - 2], groups[n - 1]
+        assert [c.torque for c in held] == [c.torque for c in before]        # same torques, resent
+        assert all(c.mode == CommandMode.TORQUE for c in held)
+        assert all(h.counter == (b.counter + 1) % 16 for h, b in zip(held, before))  # fresh alive counter
+        assert [c.torque for c in groups[n]] != [c.torque for c in held]     # computed again after
+
+
+def test_misses_in_a_row_stop_the_run_safely(rig, protocol):
+    strict = with_safety(rig, deadline_miss_limit=5)
+    session, nodes, _ = fake_session(strict, protocol, configure=lambda n: n.drop.update(range(50, 70)))
+    result = session.run()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert "5 cycle deadlines missed in a row" in result.reason
+    assert result.timing["feedback_misses"] == 5
+    last = nodes.decoded_sent()[-3:]
+    assert all(is_zero_idle(c) for c in last[:2]) and last[2] == Nmt(NmtCommand.STOP, 0)
+
+
+def test_late_answers_from_an_earlier_cycle_are_discarded(rig, protocol):
+    session, nodes, _ = fake_session(rig, protocol, configure=lambda n: n.late.add(30))
+    result = session.run()
+    assert result.completed, result.reason
+    assert result.counters["stale_feedback"] == 2 and result.timing["feedback_misses"] == 1
+
+
+def test_a_late_wake_up_skips_slots_instead_of_bursting(protocol):
+    rig = quick_rig(load_rig(), miss_tolerance=0.1)
+    period = rig.cycle_period
+    session, nodes, _ = fake_session(rig, protocol, configure=lambda n: n.stall.update({60: 12.3 * period}))
+    result = session.run()
+    assert result.completed and result.exit_code == 0, result.reason
+    assert result.timing["skipped_cycles"] == 12 and result.timing["max_misses_in_a_row"] == 12
+    # No burst: the SYNC after the stall went out at once (0.3 periods late, under half a period),
+    # every other one exactly on the grid start + k*T.
+    times = nodes.sync_times()[-250:]
+    off_grid = [t for t in times if abs((t - times[0]) / period - round((t - times[0]) / period)) > 1e-6]
+    gaps = [(b - a) / period for a, b in zip(times, times[1:])]
+    assert len(off_grid) == 1 and max(gaps) == pytest.approx(13.3) and min(gaps) == pytest.approx(0.7)
+
+
+def test_a_long_stall_stops_the_run(rig, protocol):
+    period = rig.cycle_period
+    limit = rig.safety.deadline_miss_limit
+    session, nodes, _ = fake_session(rig, protocol, configure=lambda n: n.stall.update({60: (limit + 5) * period}))
+    result = session.run()
+    assert result.exit_code == EXIT_SAFE_STOP and "missed in a row" in result.reason
+    last = nodes.decoded_sent()[-3:]
+    assert all(is_zero_idle(c) for c in last[:2]) and last[2] == Nmt(NmtCommand.STOP, 0)
+
+
+def test_misses_beyond_the_tolerance_fail_a_completed_run(protocol):
+    rig = quick_rig(load_rig(), miss_tolerance=0.005)
+    session, _, _ = fake_session(rig, protocol, configure=lambda n: n.drop.update({20, 60, 100}))
+    result = session.run()
+    assert result.completed and result.exit_code == EXIT_FAILED
+    assert "exceed the tolerance" in result.reason
+
+
+def test_lockstep_still_stops_on_the_first_missing_feedback(rig, protocol):
+    session, _, _ = fake_session(rig, protocol, mode="lockstep", configure=lambda n: n.drop.add(10))
+    result = session.run()
+    assert result.exit_code == EXIT_SAFE_STOP and "no JointState from node(s) 1, 2" in result.reason
+
+
+# ---- the pieces -------------------------------------------------------------------------------
+def test_drift_free_timer_keeps_absolute_deadlines_under_jittery_sleep():
+    clock = FakeClock(0.0)
+    rng = random.Random(3)
+
+    def jittery_sleep(seconds):
+        clock.now += seconds + rng.uniform(0.0, 3e-4)       # always late, never early
+    timer = DriftFreeTimer(1e-3, clock, jittery_sleep)
+    timer.start()
+    slots = [timer.next_slot() for _ in range(2000)]
+    assert [s.index for s in slots] == list(range(2000)) and not any(s.skipped for s in slots)
+    assert all(s.due == pytest.approx(s.index * 1e-3, abs=1e-12) for s in slots)
+    assert clock.now < 2.0 + 1e-3          # lateness never accumulated
+
+
+def test_drift_free_timer_skips_to_the_next_slot_ahead():
+    clock = FakeClock(0.0)
+    timer = DriftFreeTimer(1e-3, clock, clock.sleep)
+    timer.start()
+    timer.next_slot()
+    clock.now += 4.6e-3                     # the caller was busy for 4.6 periods
+    slot = timer.next_slot()
+    assert (slot.index, slot.skipped) == (5, 4) and slot.due == pytest.approx(5e-3)
+    clock.now += 0.3e-3                     # a little late: less than half a period, sent at once
+    slot = timer.next_slot()
+    assert (slot.index, slot.skipped) == (6, 0)
+
+
+def test_sync_counter_wraps_counts_gaps_and_ignores_repeats():
+    counter = SyncCounter()
+    assert counter.advance(239) == (0, 0)
+    assert counter.advance(240) == (1, 0)
+    assert counter.advance(1) == (2, 0)     # 240 -> 1 is the wrap, not a gap
+    assert counter.advance(4) == (5, 2)     # 2 and 3 never seen
+    assert counter.advance(4) is None       # the same SYNC twice
+    assert counter.advance(5) == (6, 0)
+
+
+def test_latency_histogram_percentiles_and_overflow():
+    h = LatencyHistogram(resolution=1e-6, limit=1e-3)
+    for us in range(1, 101):
+        h.add(us * 1e-6)
+    h.add(float("nan"))                     # a stamp that did not apply: ignored
+    assert h.count == 100
+    # The upper edge of the bin: at most one resolution above the true value.
+    assert h.percentile(50) == pytest.approx(50e-6, abs=1.01e-6)
+    assert h.percentile(99) == pytest.approx(99e-6, abs=1.01e-6)
+    h.add(0.25)                             # beyond the range: overflow bin, exact max
+    assert h.percentile(100) == 0.25 and h.summary_us()["max"] == 250000.0
+
+
+def test_timing_stats_runs_of_misses():
+    stats = TimingStats(1e-3, miss_limit=10)
+
+    def cycle(miss="", skipped=0):
+        return stats.record(CycleTiming(0, 0.0, 0.0, math.nan if miss == "feedback" else 1e-4,
+                                        2e-4, 3e-4, skipped, miss))
+    assert cycle() == 0
+    assert cycle("feedback") == 1 and cycle("overrun") == 2
+    assert cycle(skipped=3) == 5            # the stall's skipped slots end the run of misses ...
+    assert cycle() == 0                     # ... and an on-time cycle resets it
+    assert stats.deadline_misses == 5 and stats.worst_in_a_row == 5
+    summary = stats.as_dict()
+    assert summary["cycles"] == 5 and summary["latency_us"]["sync_to_command"]["count"] == 5
+
+
+# ---- process set-up ---------------------------------------------------------------------------
+def fake_platform(permitted: bool) -> tuple[Platform, list]:
+    calls = []
+
+    def fifo(priority):
+        if not permitted:
+            raise PermissionError(1, "Operation not permitted")
+        calls.append(("fifo", priority))
+    return Platform(set_fifo=fifo, set_affinity=lambda cpus: calls.append(("cpus", cpus)),
+                    allowed_cpus=lambda: {0, 1}, mlockall=lambda: calls.append("mlockall") or 0,
+                    memlock_limit=lambda: None if permitted else 8 << 20, rtprio_limit=lambda: 0,
+                    has_ipc_lock=lambda: False, python="/usr/bin/python3"), calls
+
+
+def test_process_setup_applies_what_is_permitted():
+    platform, calls = fake_platform(True)
+    report = apply_process_setup(RealtimeConfig(priority=70, cpus=(1,)), platform)
+    assert calls == [("fifo", 70), ("cpus", {1}), "mlockall"]
+    assert not report.missing and len(report.lines()) == 1 and "SCHED_FIFO priority 70" in report.lines()[0]
+
+
+def test_process_setup_names_what_is_missing_in_one_warning():
+    platform, calls = fake_platform(False)
+    report = apply_process_setup(RealtimeConfig(priority=80), platform)
+    assert calls == []                      # mlockall not even tried with a finite limit
+    lines = report.lines()
+    assert len(lines) == 2 and lines[1].startswith("warning: realtime set-up incomplete")
+    assert "LimitRTPRIO=80" in lines[1] and "cap_sys_nice" in lines[1] and "LimitMEMLOCK=infinity" in lines[1]
+
+
+def test_gc_is_disabled_only_inside_the_loop():
+    assert gc.isenabled()
+    with gc_paused("disable"):
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    with gc_paused("off"):
+        assert gc.isenabled()
+
+
+# ---- periodic SYNC (python-can send_periodic; the kernel's BCM on SocketCAN) --------------------
+def test_periodic_sync_drives_the_cycle_over_a_virtual_bus(protocol):
+    """On a virtual bus send_periodic is python-can's thread; the session code is the one that
+    runs on the rig's BCM. Timing is not asserted, only that the cycles follow the counters."""
+    rig = replace(quick_rig(load_rig(), sync="periodic", miss_tolerance=1.0),
+                  safety=replace(load_rig().safety, deadline_miss_limit=100_000))
+    result = run_simulated(rig, protocol, RunOptions(mode="realtime", duration=0.2, bus="virtual:periodic"))
+    assert result.timing["sync_source"] == "periodic"
+    assert result.completed, result.reason
+    slots = round((rig.trajectory.approach_s + 0.2) / rig.cycle_period) + 1
+    assert result.timing["cycles"] + result.timing["skipped_cycles"] >= slots - 1
