@@ -7,6 +7,7 @@ import json
 import random
 import struct
 import threading
+import time
 
 import jsonschema
 import pytest
@@ -48,7 +49,7 @@ def cycle_frames(protocol: Protocol, cycles: int, start_ns: int = 0) -> list[tup
 def record(path, protocol, frames, **options) -> Recorder:
     info = RunInfo(recorded_by="test", node_ids=protocol.node_ids, dbc_attachment="mus_joint.dbc",
                    dbc_sha256=protocol.source.sha256)
-    recorder = Recorder.open(path, FrameDecoder(protocol.database), bus="virtual:test",
+    recorder = Recorder.open(path, protocol.source.text, bus="virtual:test",
                              attachments=[("mus_joint.dbc", "text/x-dbc", protocol.source.text.encode())],
                              run_metadata=info.to_metadata(), **options)
     for t, frame, direction in frames:
@@ -122,15 +123,15 @@ def test_decoded_channels_hold_the_signal_values(tmp_path, protocol):
 
 
 def test_full_queue_counts_drops_and_logs_them(tmp_path, protocol):
-    recorder = Recorder.open(tmp_path / "drops.mcap", FrameDecoder(protocol.database), queue_size=4)
+    recorder = Recorder.open(tmp_path / "drops.mcap", protocol.source.text, queue_size=4)
     gate = threading.Event()
-    write = recorder.channels.write
+    ship = recorder._ship
 
-    def stalled_write(raw):           # the writer thread stalls on the first frame (a slow disk)
+    def stalled_ship(batch):          # the writer stalls on its first batch (a slow disk)
         gate.wait(10)
-        write(raw)
+        ship(batch)
 
-    recorder.channels.write = stalled_write
+    recorder._ship = stalled_ship
     frames = cycle_frames(protocol, 40)
     for t, frame, direction in frames:
         recorder.on_frame(frame, direction, t / 1e9)     # must never block
@@ -143,16 +144,34 @@ def test_full_queue_counts_drops_and_logs_them(tmp_path, protocol):
     assert any(kind == "recorder_drop" and str(stats.dropped) in message for _, kind, message in log.events())
 
 
-def test_writer_failure_is_reported_not_raised(tmp_path, protocol):
-    recorder = record(tmp_path / "fail.mcap", protocol, [])
-
-    def broken(raw):
-        raise OSError(28, "No space left on device")
-
-    recorder.channels.write = broken
-    recorder.on_frame(protocol.sync(1), "tx", 0.001)
+def test_lossless_recorder_waits_instead_of_dropping(tmp_path, protocol):
+    recorder = Recorder.open(tmp_path / "lossless.mcap", protocol.source.text, queue_size=4, lossless=True)
+    frames = cycle_frames(protocol, 40)
+    for t, frame, direction in frames:
+        recorder.on_frame(frame, direction, t / 1e9)
     stats = recorder.close()
-    assert "No space left" in stats.error
+    assert (stats.frames, stats.dropped) == (len(frames), 0)
+
+
+def test_writer_process_failure_is_reported_not_raised(tmp_path, protocol):
+    recorder = record(tmp_path / "fail.mcap", protocol, cycle_frames(protocol, 5))
+    time.sleep(0.1)
+    recorder.process.kill()                            # the log writer dies mid-run
+    recorder.process.wait(5)
+    for t, frame, direction in cycle_frames(protocol, 50, start_ns=10**9):
+        recorder.on_frame(frame, direction, t / 1e9)   # the run goes on
+    time.sleep(0.1)
+    stats = recorder.close()
+    assert stats.error and "log-writer process" in stats.error
+    assert RunLog(tmp_path / "fail.mcap").cut_short   # what it had flushed is still readable
+
+
+def test_unwritable_log_fails_before_the_run(tmp_path, protocol):
+    with pytest.raises(LogFileError, match="cannot record"):
+        Recorder.open("/dev/full", protocol.source.text)
+    (tmp_path / "dir.mcap").mkdir()
+    with pytest.raises(LogFileError, match="cannot"):
+        Recorder.open(tmp_path / "dir.mcap", protocol.source.text)
 
 
 # ---- cut short, damaged, garbage ---------------------------------------------------------
@@ -184,10 +203,21 @@ def test_truncated_logs_read_up_to_the_last_complete_chunk(tmp_path, chunked_log
     assert 0 < counts[0] < counts[1] < counts[2] < counts[3] < len(frames)
 
 
+def records(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, length) of the top-level records of an MCAP file."""
+    out, offset = [], 8
+    while offset + 9 <= len(data) - 8:
+        opcode, length = data[offset], struct.unpack_from("<Q", data, offset + 1)[0]
+        out.append((offset, opcode, length))
+        offset += 9 + length
+    return out
+
+
 def test_damaged_chunk_stops_reading_there(tmp_path, chunked_log):
     path, frames = chunked_log
     data = bytearray(path.read_bytes())
-    middle = len(data) // 2
+    chunks = [offset for offset, opcode, _ in records(bytes(data)) if opcode == 0x06]   # MCAP Chunk
+    middle = chunks[len(chunks) // 2] + 9 + 60       # inside the compressed records
     data[middle:middle + 64] = bytes(64)
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))

@@ -168,10 +168,10 @@ def test_resim_refuses_another_dbc_and_uses_the_attached_one(other_dbc_log, caps
     assert mus_hil(capsys, "resim", str(other_dbc_log)).returncode == 0
 
 
-def _demo_process(log):
+def _demo_process(log, **popen):
     return subprocess.Popen([sys.executable, "-m", "mus_hil.cli", "demo", "--mode", "direct", "--duration", "120",
                              "--runs-dir", "none", "--record", str(log)], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
 def _wait_for_size(process, path, size, timeout=30.0):
@@ -187,14 +187,26 @@ def _wait_for_size(process, path, size, timeout=30.0):
     raise AssertionError("the log did not grow")
 
 
-def test_sigkill_leaves_a_readable_log_that_report_calls_cut_short(tmp_path, capsys):
+@pytest.mark.parametrize("victims", ["controller", "process group"])
+def test_sigkill_leaves_a_readable_log_that_report_calls_cut_short(tmp_path, capsys, victims):
+    """Killing the controller alone: the log writer finishes the file with what it got. Killing
+    both (the whole process group): the file ends after the last chunk flushed to disk."""
     log = tmp_path / "killed.mcap"
-    process = _demo_process(log)
-    _wait_for_size(process, log, 200_000)        # a few flushed chunks (flushes are once a second)
-    process.send_signal(signal.SIGKILL)
-    process.communicate(timeout=10)
+    process = _demo_process(log, start_new_session=True)
+    try:
+        _wait_for_size(process, log, 200_000)    # a few flushed chunks (flushes are once a second)
+    finally:
+        if victims == "controller":
+            process.send_signal(signal.SIGKILL)
+        else:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.communicate(timeout=10)
+    deadline = time.monotonic() + 20            # the orphaned writer finishes on its own
+    while victims == "controller" and not RunLog(log).complete and time.monotonic() < deadline:
+        time.sleep(0.05)
     run_log = RunLog(log)
-    assert run_log.cut_short and run_log.run.controller == "pd"
+    assert run_log.cut_short and run_log.run.controller == "pd" and run_log.result is None
+    assert run_log.complete == (victims == "controller")
     cycles = list(run_log.cycles())
     assert len(cycles) > 100 and [c.cycle for c in cycles] == list(range(len(cycles)))
     report = mus_hil(capsys, "report", str(log))

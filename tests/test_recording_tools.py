@@ -270,7 +270,7 @@ def test_record_bus_logs_another_process_frames(tmp_path):
         frames = [protocol.sync(k % 240 + 1) for k in range(200)]
         for frame in frames:
             sender.send(can.Message(arbitration_id=frame.arbitration_id, is_extended_id=False, data=frame.data))
-        while started[0].channels.counts.frames < 200 and time.monotonic() < deadline:
+        while started[0].accepted < 200 and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:
         stop.set()

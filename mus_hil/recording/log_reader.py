@@ -127,6 +127,13 @@ class RunLog:
                 self.problem = f"damaged record near byte {stream.offset} of {self.size} ({exc}); read up to there"
             if not self.complete and self.problem is None:
                 self.problem = self._cut_short_text()
+        if self.complete and self._producer_lost():
+            self.problem = ("cut short: the recording process ended without closing the log (killed?); "
+                            "the log writer saved everything it had received")
+
+    def _producer_lost(self) -> bool:
+        closed = self.metadata.get(RECORDING_METADATA, {}).get("closed")
+        return closed is not None and json.loads(closed) == "producer lost"
 
     def _cut_short_text(self) -> str:
         return (f"cut short: the file ends at byte {self.size} without the MCAP summary and footer "
@@ -135,7 +142,8 @@ class RunLog:
     # ---- run description ---------------------------------------------------------------
     @property
     def cut_short(self) -> bool:
-        return not self.complete
+        """The run's log did not end normally: no footer, or the recording process vanished."""
+        return not self.complete or self._producer_lost()
 
     @property
     def run(self) -> RunInfo | None:

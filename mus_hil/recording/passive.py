@@ -15,7 +15,6 @@ import can
 
 from mus_hil.protocol import Protocol
 from mus_hil.recording.can_plugin import to_raw
-from mus_hil.recording.decoding import FrameDecoder
 from mus_hil.recording.recorder import Recorder, RecordingStats
 from mus_hil.recording.run_info import RunInfo
 from mus_hil.recording.run_recording import rig_attachments
@@ -42,7 +41,7 @@ def record_bus(bus: can.BusABC, bus_text: str, path: Path, rig: RigConfig, proto
     attachments, names = rig_attachments(rig, protocol)
     info = RunInfo(recorded_by="record", bus=bus_text, node_ids=rig.node_ids, cycle_period_s=rig.cycle_period,
                    seed=rig.seed, rig_name=rig.name, **names)
-    recorder = Recorder.open(path, FrameDecoder(protocol.database), bus=bus_text, attachments=attachments,
+    recorder = Recorder.open(path, protocol.source.text if protocol.source else None, bus=bus_text, attachments=attachments,
                              run_metadata=info.to_metadata(), **options)
     listener = RecorderListener(recorder, bus_text)
     notifier = can.Notifier(bus, [listener], timeout=0.1)

@@ -1,46 +1,51 @@
-"""The recorder: a FrameTap and SessionObserver that never blocks the control loop.
+"""The recorder: a FrameTap and SessionObserver that never blocks a realtime control loop.
 
-The control thread only puts small tuples on a bounded queue (put_nowait; a full queue counts a
-drop instead of waiting). A writer thread decodes, encodes JSON and writes MCAP, flushing a
-complete chunk every `flush_interval` so a killed process loses at most that much.
+The control thread only puts small tuples on a bounded queue.Queue. A shipper thread wakes
+every `ship_interval`, drains the queue and hands the batch to the log-writer process
+(`log_process`), which does the decoding, JSON and MCAP work on its own interpreter and flushes
+a complete chunk every `flush_interval`, so a killed run loses at most that much.
+
+Full queue: in wall-clock time (`lossless=False`: realtime runs, passive recording) the item is
+dropped and counted, never waited for; drops are logged as events and in the end record. In
+simulated time (`lossless=True`: lockstep and direct runs, where waiting only slows the run
+down) the producer waits for room, up to `lossless_wait` per item.
 """
 
 from __future__ import annotations
 
 import queue
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
+from mus_hil.errors import LogFileError
 from mus_hil.protocol.messages import Frame
-from mus_hil.recording import raw_frame
-from mus_hil.recording.decoding import FrameDecoder
-from mus_hil.recording.frame_logging import FrameChannels, FrameCounts
 from mus_hil.recording.internals import cycle_payload, cycle_schema, snapshot
-from mus_hil.recording.layout import (
-    EVENTS_SCHEMA_NAME, EVENTS_TOPIC, INTERNALS_SCHEMA_NAME, INTERNALS_TOPIC, RECORDING_METADATA, RESULT_METADATA,
-    RUN_METADATA)
-from mus_hil.recording.log_writer import DEFAULT_CHUNK_SIZE, LogWriter, to_json
+from mus_hil.recording.log_process import pack, read_message
+from mus_hil.recording.log_sink import CYCLE, DROPS, EVENT, FRAME, RAW
+from mus_hil.recording.log_writer import DEFAULT_CHUNK_SIZE
 from mus_hil.recording.raw_frame import RawFrame
 
 # Assumption: 2^16 queued items is ~6 s of a 2-joint 1 kHz run (about 11 items per cycle) if the
 # writer stalls completely (slow disk), at ~10 MB of memory.
 DEFAULT_QUEUE_SIZE = 65536
 DEFAULT_FLUSH_INTERVAL = 1.0      # s: the most a SIGKILL can lose -- assumption
-
-_FRAME, _RAW, _CYCLE, _EVENT = range(4)
-_STOP = None
-
-EVENT_SCHEMA = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "event",
-                "type": "object", "properties": {"kind": {"type": "string"}, "message": {"type": "string"}},
-                "required": ["kind", "message"]}
+SHIP_INTERVAL = 0.02              # s: the shipper wakes 50 times a second, not once per frame
+LOSSLESS_WAIT = 1.0               # s: a lossless producer gives up on an item after this
+_STOP = object()
 
 
 @dataclass
-class RecordingStats(FrameCounts):
+class RecordingStats:
     path: str = ""
+    frames: int = 0
+    decoded: int = 0
+    undecodable: int = 0          # id in the DBC but the data does not fit the message
+    unknown_ids: int = 0          # id not in the DBC: raw frame only
     cycles: int = 0
     events: int = 0
     dropped: int = 0              # queue full: never written
@@ -55,152 +60,167 @@ class RecordingStats(FrameCounts):
 
 
 class Recorder:
-    """Records one run or one bus into one MCAP file. Use `Recorder.open(...)` then `close()`."""
+    """Records one run or one bus into one MCAP file. Use `Recorder.open(...)`, then `close()`."""
 
-    def __init__(self, writer: LogWriter, decoder: FrameDecoder, *, bus: str = "",
-                 queue_size: int = DEFAULT_QUEUE_SIZE, flush_interval: float = DEFAULT_FLUSH_INTERVAL,
-                 clock: Callable[[], float] = time.time) -> None:
-        self.writer = writer
-        self.decoder = decoder
-        self.bus = bus
-        self.flush_interval = flush_interval
+    def __init__(self, process: subprocess.Popen, path: str, *, queue_size: int, lossless: bool,
+                 ship_interval: float, clock: Callable[[], float]) -> None:
+        self.process = process
+        self.path = path
+        self.lossless = lossless
+        self.ship_interval = ship_interval
         self.clock = clock
-        self.stats = RecordingStats(path=writer.path)
+        self.stats = RecordingStats(path=path)
+        self.accepted = 0                 # items queued (each will be written unless the writer fails)
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._last_time: float | None = None
-        self._reported_drops = 0
-        self.channels = FrameChannels(writer, decoder)
-        self._internals_channel: int | None = None
-        self._thread = threading.Thread(target=self._run, name="mcap-recorder", daemon=True)
+        self._schema_sent = False
+        self._shipped_drops = 0
         self._closed = False
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._ship_loop, name="mcap-recorder", daemon=True)
 
     @classmethod
-    def open(cls, path: Path | str, decoder: FrameDecoder, *, bus: str = "",
+    def open(cls, path: Path | str, dbc_text: str | None, *, bus: str = "",
              attachments: list[tuple[str, str, bytes]] = (), run_metadata: dict | None = None,
-             compression: str = "zstd", chunk_size: int = DEFAULT_CHUNK_SIZE, **options) -> "Recorder":
-        """Create the file, write attachments and run metadata first (so a cut-short log has them),
-        and start the writer thread."""
-        writer = LogWriter(path, compression=compression, chunk_size=chunk_size)
-        now = time.time_ns()
-        for name, media_type, data in attachments:
-            writer.attach(name, media_type, data, now)
-        if run_metadata is not None:
-            writer.metadata(RUN_METADATA, run_metadata)
-        writer.flush()
-        recorder = cls(writer, decoder, bus=bus, **options)
+             compression: str = "zstd", chunk_size: int = DEFAULT_CHUNK_SIZE,
+             flush_interval: float = DEFAULT_FLUSH_INTERVAL, queue_size: int = DEFAULT_QUEUE_SIZE,
+             lossless: bool = False, ship_interval: float = SHIP_INTERVAL,
+             clock: Callable[[], float] = time.time) -> "Recorder":
+        """Start the log-writer process and have it create the file (attachments and run metadata
+        first). A file that cannot be created is a LogFileError here, before any run starts."""
+        process = subprocess.Popen([sys.executable, "-m", "mus_hil.recording.log_process"],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        config = {"path": str(path), "bus": bus, "dbc_text": dbc_text, "attachments": list(attachments),
+                  "run_metadata": run_metadata, "compression": compression, "chunk_size": chunk_size,
+                  "flush_interval": flush_interval}
+        try:
+            process.stdin.write(pack(("open", config)))
+            process.stdin.flush()
+            reply = read_message(process.stdout)
+        except OSError:
+            reply = None
+        if reply is None or reply[0] != "ready":
+            cls._reap(process)
+            detail = reply[1] if reply else "the log-writer process did not start"
+            raise LogFileError(f"cannot record to {path}: {detail}")
+        recorder = cls(process, str(path), queue_size=queue_size, lossless=lossless, ship_interval=ship_interval,
+                       clock=clock)
         recorder._thread.start()
         return recorder
 
-    # ---- producer side: called on the control thread; must stay cheap and never block ----
+    # ---- producer side: the control thread; cheap, and never waits in wall-clock time ----
     def _put(self, item) -> None:
         try:
-            self._queue.put_nowait(item)
+            if self.lossless:
+                self._queue.put(item, timeout=LOSSLESS_WAIT)
+            else:
+                self._queue.put_nowait(item)
+            self.accepted += 1
         except queue.Full:
             self.stats.dropped += 1
 
     def on_frame(self, frame: Frame, direction: str, timestamp: float) -> None:
         """FrameTap hook (TappedPort)."""
         self._last_time = timestamp
-        self._put((_FRAME, timestamp, frame, direction))
+        self._put((FRAME, timestamp, frame[0], frame[1], direction))
 
     def on_raw(self, raw: RawFrame) -> None:
-        """A frame already in log form (passive recording, python-can listeners)."""
+        """A frame already in log form (passive recording)."""
         self._last_time = raw.log_time / 1e9
-        self._put((_RAW, raw))
+        self._put((RAW, raw))
 
     def on_cycle(self, record) -> None:
-        """SessionObserver hook: stamped with the time of the last frame, i.e. the tap's clock."""
+        """SessionObserver hook: stamped with the time of the last frame, i.e. the tap's clock.
+        Mutable internals (critic weights) are copied now; the rest is built on the shipper."""
         stamp = self._last_time if self._last_time is not None else self.clock()
-        self._put((_CYCLE, stamp, record, snapshot(record.output.internals)))
+        self._put((CYCLE, stamp, record, snapshot(record.output.internals)))
 
     def on_event(self, kind: str, message: str) -> None:
         stamp = self._last_time if self._last_time is not None else self.clock()
-        self._put((_EVENT, stamp, kind, message))
+        self._put((EVENT, stamp, kind, message))
 
-    # ---- writer thread ------------------------------------------------------------------
-    def _run(self) -> None:
-        next_flush = time.monotonic() + self.flush_interval
-        get = self._queue.get
+    # ---- shipper thread -----------------------------------------------------------------
+    def _ship_loop(self) -> None:
+        while True:
+            self._wake.wait(self.ship_interval)
+            batch, stop = self._drain()
+            if batch:
+                self._ship(batch)
+            if stop:
+                return
+
+    def _drain(self) -> tuple[list, bool]:
+        batch = []
+        get = self._queue.get_nowait
         while True:
             try:
-                item = get(timeout=max(0.0, next_flush - time.monotonic()))
+                item = get()
             except queue.Empty:
-                item = ()
+                break
             if item is _STOP:
-                return
-            if item and self.stats.error is None:
-                try:
-                    self._write(item)
-                except Exception as exc:  # noqa: BLE001 - disk full etc.: stop writing, keep draining
-                    self.stats.error = f"{type(exc).__name__}: {exc}"
-            if time.monotonic() >= next_flush:
-                next_flush = time.monotonic() + self.flush_interval
-                if self.stats.error is None:
-                    try:
-                        self._note_drops()
-                        self.writer.flush()
-                    except Exception as exc:  # noqa: BLE001
-                        self.stats.error = f"{type(exc).__name__}: {exc}"
+                return self._with_drops(batch), True
+            if item[0] == CYCLE:
+                _, stamp, record, internals = item
+                schema = None
+                if not self._schema_sent:       # the channel's schema follows the first cycle's keys
+                    schema, self._schema_sent = cycle_schema(record, internals), True
+                item = (CYCLE, stamp, cycle_payload(record, internals), schema)
+            batch.append(item)
+        return self._with_drops(batch), False
 
-    def _write(self, item) -> None:
-        tag = item[0]
-        if tag == _FRAME:
-            _, timestamp, frame, direction = item
-            log_time = round(timestamp * 1e9)
-            self.channels.write(raw_frame.from_frame(frame, direction, log_time, self.bus, "unknown"))
-        elif tag == _RAW:
-            self.channels.write(item[1])
-        elif tag == _CYCLE:
-            _, timestamp, record, internals = item
-            if self._internals_channel is None:      # schema from the first cycle: the law's own keys
-                self._internals_channel = self.writer.channel(
-                    INTERNALS_TOPIC, INTERNALS_SCHEMA_NAME, cycle_schema(record, internals))
-            self._emit(self._internals_channel, round(timestamp * 1e9), to_json(cycle_payload(record, internals)))
-            self.stats.cycles += 1
-        else:
-            _, timestamp, kind, message = item
-            self._write_event(round(timestamp * 1e9), kind, message)
-
-    def _emit(self, channel: int, log_time: int, payload: bytes) -> None:
-        self.channels.emit(channel, log_time, payload)
-
-    def _note_drops(self) -> None:
-        """Drops go into the log as events too, when they happen: never silent."""
+    def _with_drops(self, batch: list) -> list:
         dropped = self.stats.dropped
-        if dropped != self._reported_drops:
-            self._reported_drops = dropped
-            stamp = round((self._last_time if self._last_time is not None else self.clock()) * 1e9)
-            self._write_event(stamp, "recorder_drop", f"{dropped} items dropped so far: recorder queue full")
+        if dropped != self._shipped_drops:
+            self._shipped_drops = dropped
+            stamp = self._last_time if self._last_time is not None else self.clock()
+            batch.append((DROPS, stamp, dropped))
+        return batch
 
-    def _write_event(self, log_time: int, kind: str, message: str) -> None:
-        channel = self.writer.channel(EVENTS_TOPIC, EVENTS_SCHEMA_NAME, EVENT_SCHEMA)
-        self._emit(channel, log_time, to_json({"kind": kind, "message": message}))
-        self.stats.events += 1
-
-    def _sync_counts(self) -> None:
-        for name, value in self.channels.counts.__dict__.items():
-            setattr(self.stats, name, value)
+    def _ship(self, batch: list) -> None:
+        if self.stats.error is not None:
+            return
+        try:
+            self.process.stdin.write(pack(("items", batch)))
+            self.process.stdin.flush()
+        except (OSError, ValueError) as exc:  # the writer process died: keep the run going
+            self.stats.error = f"the log-writer process failed ({exc})"
 
     # ---- closing ------------------------------------------------------------------------
     def close(self, result: dict | None = None) -> RecordingStats:
-        """Drain the queue, write the end metadata and the summary: a complete file."""
+        """Ship what is queued, then have the writer finish the file: a complete log."""
         if self._closed:
             return self.stats
         self._closed = True
         self._queue.put(_STOP)            # blocking is fine here: the run is over
+        self._wake.set()
         self._thread.join()
-        self._sync_counts()
-        try:
-            if self.stats.error is None:
-                self._note_drops()
-            if result is not None:
-                self.writer.metadata(RESULT_METADATA, result, json_values=True)
-            recording = asdict(self.stats)
-            self.writer.metadata(RECORDING_METADATA, recording, json_values=True)
-        except Exception as exc:  # noqa: BLE001 - still try to finish the file below
-            self.stats.error = self.stats.error or f"{type(exc).__name__}: {exc}"
-        try:
-            self.writer.close()
-        except Exception as exc:  # noqa: BLE001
-            self.stats.error = self.stats.error or f"{type(exc).__name__}: {exc}"
+        reply = None
+        if self.stats.error is None:
+            try:
+                self.process.stdin.write(pack(("close", result, {"dropped": self.stats.dropped})))
+                self.process.stdin.flush()
+                reply = read_message(self.process.stdout)
+            except OSError as exc:
+                self.stats.error = f"the log-writer process failed ({exc})"
+        self._reap(self.process)
+        if reply is not None and reply[0] == "closed":
+            counts = reply[1]
+            for name in ("frames", "decoded", "undecodable", "unknown_ids", "cycles", "events"):
+                setattr(self.stats, name, counts.get(name, 0))
+            self.stats.error = self.stats.error or counts.get("error")
+        elif self.stats.error is None:
+            self.stats.error = "the log-writer process ended without finishing the file"
         return self.stats
+
+    @staticmethod
+    def _reap(process: subprocess.Popen) -> None:
+        for stream in (process.stdin, process.stdout):
+            try:
+                stream.close()
+            except OSError:
+                pass
+        try:
+            process.wait(30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(5)

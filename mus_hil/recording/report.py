@@ -64,7 +64,8 @@ class LogReport:
         log = self.log
         return {
             **run,
-            "log": {"path": str(log.path), "complete": log.complete, "problem": log.problem,
+            "log": {"path": str(log.path), "complete": log.complete, "cut_short": log.cut_short,
+                    "problem": log.problem,
                     "run": log.run.__dict__ if log.run else None, "recording": log.recording},
             "metrics_source": self.metrics_source,
             "live_result": self.live, "matches_live": self.matches_live, "differences": self.differences,
@@ -155,7 +156,7 @@ def _differences(recomputed: dict, live: dict | None) -> list[str]:
 def format_report(report: LogReport) -> str:
     log = report.log
     run = log.run
-    lines = [f"log: {log.path} ({'complete' if log.complete else 'CUT SHORT'})"]
+    lines = [f"log: {log.path} ({'CUT SHORT' if log.cut_short else 'complete'})"]
     if log.problem:
         lines.append(f"  {log.problem}")
     if run is not None:
@@ -172,7 +173,7 @@ def format_report(report: LogReport) -> str:
     recording = log.recording
     if recording is not None:
         lines.append(f"recording: {recording.get('frames', 0)} frames, {recording.get('cycles', 0)} cycles, "
-                     f"{recording.get('dropped', 0)} dropped, {recording.get('undecodable', 0)} undecodable, "
+                     f"{recording.get('dropped', 'unknown')} dropped, {recording.get('undecodable', 0)} undecodable, "
                      f"{recording.get('unknown_ids', 0)} unknown ids"
                      + (f"; ERROR {recording['error']}" if recording.get("error") else ""))
     elif log.cut_short:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from mus_hil.errors import EXIT_USAGE
 from mus_hil.protocol import Protocol
-from mus_hil.recording.decoding import FrameDecoder
 from mus_hil.recording.layout import DBC_MEDIA_TYPE, RIG_MEDIA_TYPE, URDF_MEDIA_TYPE
 from mus_hil.recording.recorder import Recorder, RecordingStats
 from mus_hil.recording.run_info import RunInfo
@@ -48,8 +47,10 @@ def open_run_recorder(path: Path, rig: RigConfig, protocol: Protocol, *, recorde
     info = RunInfo(recorded_by=recorded_by, controller=controller, mode=mode, duration_s=duration, bus=bus,
                    node_ids=rig.node_ids, cycle_period_s=rig.cycle_period, seed=rig.seed, rig_name=rig.name,
                    **names)
-    return Recorder.open(path, FrameDecoder(protocol.database), bus=bus, attachments=attachments,
-                         run_metadata=info.to_metadata(), **options)
+    # Simulated time can wait for the log; wall-clock time never does (see recorder).
+    return Recorder.open(path, protocol.source.text if protocol.source else None, bus=bus,
+                         attachments=attachments, run_metadata=info.to_metadata(),
+                         lossless=mode in ("lockstep", "direct"), **options)
 
 
 def result_metadata(result) -> dict:

@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 from mus_hil.protocol import JointState, JointStatus, Protocol
-from mus_hil.recording.decoding import FrameDecoder
 from mus_hil.recording.recorder import Recorder
 
 
@@ -54,7 +53,7 @@ def _offer(recorder: Recorder, frames, rate: float | None) -> float:
 
 
 def _run(protocol: Protocol, frames, path: Path, rate: float | None, queue_size: int) -> dict:
-    recorder = Recorder.open(path, FrameDecoder(protocol.database), bus="bench", queue_size=queue_size)
+    recorder = Recorder.open(path, protocol.source.text, bus="bench", queue_size=queue_size)
     started = time.monotonic()
     offer_s = _offer(recorder, frames, rate)
     stats = recorder.close()
