@@ -63,7 +63,10 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
                           "use virtual:NAME, socketcan:vcanN or a loopback remote: bridge")
     arm = _simulator(rig, protocol, options.mode, overrides)
     with ExitStack() as stack:
-        if options.mode == "lockstep":
+        # Realtime in one process too: the threads still take turns under the GIL, and on one CPU a
+        # hand-off is a context switch instead of a cross-CPU wake-up (SYNC -> feedback p50 ~190
+        # instead of ~250 µs, deadline misses ~0.1-0.4 % instead of 0.4-1 % on this VM; docs/deploy.md).
+        if options.mode == "lockstep" or (options.mode == "realtime" and not rig.realtime.cpus):
             stack.enter_context(one_cpu())     # first in, last out: the simulator thread inherits it
         sim_bus = open_bus(spec)
         stack.callback(sim_bus.shutdown)
@@ -87,13 +90,19 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         return result
 
 
-def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
-               observer: SessionObserver | None = None, tap=None, session_hook=None) -> RunResult:
-    """The controller alone on a bus (separate firmware-sim process, or the real rig)."""
+def controller_bus_spec(rig: RigConfig, options: RunOptions):
+    """The bus `run` will use; a real one only with --allow-actuation (it moves a real arm)."""
     spec = parse_bus_spec(options.bus or rig.bus)
     if not spec.is_virtual and not options.allow_actuation:
         raise ConfigError(f"{spec.text} is not a virtual bus: running the controller there moves a real "
                           "arm. Pass --allow-actuation to confirm.")
+    return spec
+
+
+def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
+               observer: SessionObserver | None = None, tap=None, session_hook=None) -> RunResult:
+    """The controller alone on a bus (separate firmware-sim process, or the real rig)."""
+    spec = controller_bus_spec(rig, options)
     law = make_controller(options.controller, rig)
     bus = _open_controller_bus(spec, rig, options.mode)
     try:

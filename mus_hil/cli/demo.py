@@ -28,12 +28,12 @@ def run(args: argparse.Namespace) -> int:
     rig, protocol = load_rig_and_protocol(args)
     options = RunOptions(controller=args.controller, mode=args.mode, duration=args.duration, bus=args.bus)
     context = RunContext("demo")
+    context.make_run_dir(args, rig)
     context.set_up_process(args, rig)      # before the simulator thread starts: it inherits it
     holder = {}
 
     def hook(session):
         holder["session"] = session
-        context.make_run_dir(args, rig)
         attach_status_line(session, args)
 
     with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None), \

@@ -9,10 +9,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mus_hil.cli.options import write_json
+from mus_hil.errors import ConfigError
 from mus_hil.realtime_setup import SetupReport, apply_process_setup
 from mus_hil.rig import RigConfig
 from mus_hil.run_dir import create_run_dir, runs_base
 from mus_hil.status_line import Observers, StatusLine, timing_summary
+
+
+RECORD_AUTO = "auto"        # `--record auto`: <run directory>/run.mcap
 
 
 def add_operations_options(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +24,7 @@ def add_operations_options(parser: argparse.ArgumentParser) -> None:
                         help="live status line on stderr, ~2 Hz (auto: only when stderr is a terminal)")
     parser.add_argument("--runs-dir", default=None, metavar="DIR",
                         help="base directory of the timestamped run directories (default: $MUS_HIL_RUNS_DIR "
-                             "or ./runs; 'none' for no run directory)")
+                             "or ./runs; 'none' for no run directory); --record auto records into it")
 
 
 @dataclass
@@ -39,11 +43,20 @@ class RunContext:
             print(f"mus-hil {self.command}: {line}", file=sys.stderr)
 
     def make_run_dir(self, args: argparse.Namespace, rig: RigConfig) -> None:
+        """The run's directory, before anything is recorded; `--record auto` records into it."""
         base = runs_base(args.runs_dir)
-        if base is None or self.run_dir is not None:
+        record_auto = str(getattr(args, "record", None)) == RECORD_AUTO
+        if base is None:
+            if record_auto:
+                raise ConfigError("--record auto records into the run directory: do not turn it off "
+                                  "(--runs-dir none), or name the file")
+            return
+        if self.run_dir is not None:
             return
         self.run_dir = create_run_dir(base, self.command, args.controller)
         (self.run_dir / "rig.toml").write_text(rig.text, encoding="utf-8")
+        if record_auto:
+            args.record = self.run_dir / "run.mcap"
         print(f"mus-hil {self.command}: run directory {self.run_dir}", file=sys.stderr)
 
 

@@ -8,7 +8,7 @@ from mus_hil.cli.operations import RunContext, add_operations_options, attach_st
 from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals
 from mus_hil.cli.report_table import format_table, result_dict
 from mus_hil.recording.run_recording import RunRecording, add_record_option
-from mus_hil.runs import RunOptions, run_on_bus
+from mus_hil.runs import RunOptions, controller_bus_spec, run_on_bus
 
 
 def register(subparsers) -> None:
@@ -29,13 +29,14 @@ def run(args: argparse.Namespace) -> int:
     rig, protocol = load_rig_and_protocol(args)
     options = RunOptions(controller=args.controller, mode=args.mode, duration=args.duration, bus=args.bus,
                          allow_actuation=args.allow_actuation)
+    controller_bus_spec(rig, options)          # refuse a real bus without --allow-actuation first
     context = RunContext("run")
+    context.make_run_dir(args, rig)
     holder = {}
 
-    def hook(session):              # the bus is open and accepted: set up, then the session runs
+    def hook(session):              # the bus is open: set up the process, then the session runs
         holder["session"] = session
         context.set_up_process(args, rig)
-        context.make_run_dir(args, rig)
         attach_status_line(session, args)
 
     with stop_on_signals(lambda name: holder["session"].request_stop(name) if holder else None), \
