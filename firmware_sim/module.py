@@ -14,6 +14,16 @@ from mus_hil.protocol import CommandMode, Emcy, JointCommand, NmtCommand, NmtSta
 from mus_hil.rig import FirmwareConfig, Limits
 
 
+# Enum members as plain ints, looked up once: these are read several times per node per cycle,
+# and an enum attribute costs more than the comparison (IntEnum == int, so the values are equal).
+_OPERATIONAL = int(NmtState.OPERATIONAL)
+_TORQUE = int(CommandMode.TORQUE)
+_STATUS_TORQUE_ENABLED = int(StatusBit.TORQUE_ENABLED)
+_STATUS_BRAKE = int(StatusBit.BRAKE)
+_STATUS_FAULT = int(StatusBit.FAULT)
+_STATUS_LIMIT = int(StatusBit.LIMIT)
+
+
 @dataclass
 class ModuleCounters:
     commands_accepted: int = 0
@@ -145,29 +155,31 @@ class JointModule:
     # ---- outputs -----------------------------------------------------------------------
     @property
     def enabled(self) -> bool:
-        return self.state == NmtState.OPERATIONAL and not self.faults
+        return self.state == _OPERATIONAL and not self.faults
 
     @property
     def torque_active(self) -> bool:
-        return self.enabled and self.command_mode == CommandMode.TORQUE and self.last_command_time is not None
+        return (self.state == _OPERATIONAL and not self.faults and self.command_mode == _TORQUE
+                and self.last_command_time is not None)
 
     def applied_torque(self) -> float:
         """Motor torque the drive applies: the clamped command, or zero."""
         if not self.torque_active:
             return 0.0
         limit = self.limits.torque
-        return min(max(self.command_torque, -limit), limit)
+        torque = self.command_torque
+        if torque > limit:       # min(max(torque, -limit), limit), NaN passing through alike
+            return limit
+        if torque < -limit:
+            return -limit
+        return torque
 
     def status_bits(self) -> int:
-        bits = 0
-        if self.torque_active:
-            bits |= StatusBit.TORQUE_ENABLED
-        else:
-            bits |= StatusBit.BRAKE
+        bits = _STATUS_TORQUE_ENABLED if self.torque_active else _STATUS_BRAKE
         if self.faults:
-            bits |= StatusBit.FAULT
+            bits |= _STATUS_FAULT
         if self.limit_active:
-            bits |= StatusBit.LIMIT
+            bits |= _STATUS_LIMIT
         return bits
 
     def next_tx_counter(self) -> int:

@@ -240,6 +240,11 @@ class Plant:
         """Joint velocities θ̇, rad/s (copy)."""
         return np.array(self._v)
 
+    def readings(self) -> tuple[list[float], list[float], list[float]]:
+        """(θ, θ̇, τ_s) as lists of floats (copies): the same numbers as `q`, `v` and
+        `joint_torque()`, without building arrays (the firmware samples them every cycle)."""
+        return self._q[:], self._v[:], self._tau_s[:]
+
     def rotor_velocity(self) -> np.ndarray:
         """Absolute rotor spins ω = A θ̇, rad/s."""
         return np.array(self._a) @ np.array(self._v)
