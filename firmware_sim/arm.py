@@ -3,13 +3,16 @@
 Reacts to frames and to time given by its runner (bus thread, or the in-memory direct link);
 no I/O here. Cycle semantics (DESIGN §4): at SYNC k the plant is first integrated from t_(k-1)
 to t_k under the commands held since the previous SYNC (zero-order hold), then every module
-samples its sensors and sends JointState for t_k. In lockstep the interval is exactly one
-cycle period. In realtime the plant follows the wall clock as a real arm would: before any
+samples its sensors and sends JointState for t_k. In lockstep the interval is one cycle period
+per SYNC counter step (a lost SYNC is made up at the next one). In realtime the plant follows the wall clock as a real arm would: before any
 controller frame is acted on (SYNC, command, NMT) it is integrated up to the frame's time on the
 bus (the runner passes it) under the torque applied until then, so the sample is the state at
 the SYNC, a command takes effect when it reached the bus, and a late controller leaves the arm
-under its last command for as long as it is late. Encoder velocity is over the time actually
-elapsed between samples.
+under its last command for as long as it is late (and, silent for longer than a period, the
+plant is integrated while idle, so the command watchdog trips on time). Encoder velocity is over
+the time actually elapsed between samples. JointState's counter is the low 4 bits of the SYNC
+counter it answers, so the controller can tell a late answer to an earlier SYNC from the one it
+waits for.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from firmware_sim.faults import Fault
 from firmware_sim.module import JointModule
 from firmware_sim.plant_builder import build_plant
 from firmware_sim.sensors import Encoder, TorqueSensor
+from firmware_sim.sync_tracker import SyncTracker
 from mus_hil.errors import CrcError, DlcError, FrameError
 from mus_hil.protocol import (
     Emcy, Frame, JointCommand, JointState, JointStatus, Nmt, NmtState, Protocol, Sync)
@@ -82,7 +86,10 @@ class ArmSimulator:
         self._last_sample_time: float | None = None
         self._last_heartbeat: float | None = None
         self._last_controller_frame: float | None = None
+        self._sync = SyncTracker()
+        self._sync_counter = 0
         self.counters: Counter[str] = Counter()
+        self.on_emcy: Callable[[Emcy], None] | None = None   # e.g. the CLI's fault log
 
     # ---- lifecycle -----------------------------------------------------------------------
     def boot(self, now: float) -> list[Frame]:
@@ -107,7 +114,7 @@ class ArmSimulator:
             self._integrate_to_wall(now)
         if isinstance(message, Sync):
             self._last_controller_frame = now
-            return self._on_sync(now)
+            return self._on_sync(message.counter)
         if isinstance(message, JointCommand):
             self._last_controller_frame = now
             module = self.modules[message.node_id]
@@ -135,6 +142,8 @@ class ArmSimulator:
                 continue
             changed, emcys = module.on_nmt(message.command)
             out += self._emcy_frames(emcys)
+            if changed and module.state == NmtState.OPERATIONAL:
+                self._sync.reset()
             if changed:
                 if module.state == NmtState.PRE_OPERATIONAL and message.command >= 0x81:
                     self.encoders[self._order.index(node_id)].reset()
@@ -142,16 +151,27 @@ class ArmSimulator:
                 out.append(self.protocol.heartbeat(node_id, module.state))
         return out
 
-    def _on_sync(self, now: float) -> list[Frame]:
+    def _on_sync(self, counter: int) -> list[Frame]:
+        periods = self._sync.accept(counter)
+        if periods == 0:            # repeated, stale or corrupt counter: no new cycle
+            return []
+        self._sync_counter = counter
         if self.mode == "lockstep":
-            self._integrate(self.period)
+            for _ in range(periods):
+                self._integrate(self.period)
         self.cycles += 1
-        return self._sample()
+        return self._sample(periods)
 
     # ---- time --------------------------------------------------------------------------------
     def tick(self, now: float) -> list[Frame]:
         """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
         out: list[Frame] = []
+        if self.mode == "realtime" and self._last_controller_frame is not None \
+                and now - self._last_controller_frame > 2 * self.period:
+            # The controller is late or dead: the arm keeps moving under the last command, and the
+            # command watchdog and the limits must see it (else a dead controller's torque stays).
+            self._integrate_to_wall(now)
+            out += self._supervise()
         if self.mode == "lockstep" and self._last_controller_frame is not None \
                 and now - self._last_controller_frame > self.rig.firmware.idle_watchdog:
             for module in self.modules.values():
@@ -187,22 +207,31 @@ class ArmSimulator:
         self.sim_time += dt
 
     # ---- sensing -----------------------------------------------------------------------------
-    def _sample(self) -> list[Frame]:
-        q, v, tau_s = self.plant.q, self.plant.v, self.plant.joint_torque()
-        elapsed = None          # lockstep: exactly one period
+    def _supervise(self) -> list[Frame]:
+        """Command watchdog and position/velocity limits of every module, at the current state."""
+        q, v = self.plant.q, self.plant.v
+        out: list[Frame] = []
+        for i, node_id in enumerate(self._order):
+            out += self._emcy_frames(self.modules[node_id].supervise(self.sim_time, float(q[i]), float(v[i])))
+        return out
+
+    def _sample(self, periods: int = 1) -> list[Frame]:
+        out = self._supervise()
+        q, tau_s = self.plant.q, self.plant.joint_torque()
+        elapsed = None if periods == 1 else periods * self.period     # lockstep: whole periods
         if self.mode == "realtime":
+            elapsed = None
             if self._last_sample_time is not None and self.sim_time - self._last_sample_time > MIN_STEP_S:
                 elapsed = self.sim_time - self._last_sample_time
             self._last_sample_time = self.sim_time
-        out: list[Frame] = []
+        counter = self._sync_counter & 0xF
         for i, node_id in enumerate(self._order):
             module = self.modules[node_id]
-            out += self._emcy_frames(module.supervise(self.sim_time, float(q[i]), float(v[i])))
             position, velocity = self.encoders[i].sample(float(q[i]), elapsed)
             torque = self.torque_sensors[i].read(float(tau_s[i]))
             out.append(self.protocol.joint_state(JointState(
                 node_id, _clamp(position, _POSITION_RANGE), _clamp(velocity, _VELOCITY_RANGE),
-                _clamp(torque, _TORQUE_RANGE), module.next_tx_counter(), module.status_bits())))
+                _clamp(torque, _TORQUE_RANGE), counter, module.status_bits())))
         if self.cycles % self._status_every == 0:
             out += [self._status_frame(i, n) for i, n in enumerate(self._order)]
         return out
@@ -215,7 +244,19 @@ class ArmSimulator:
             module.faults & 0xFF, PROTOCOL_VERSION))
 
     def _emcy_frames(self, emcys: list[Emcy]) -> list[Frame]:
+        if emcys and self.on_emcy is not None:
+            for emcy in emcys:
+                self.on_emcy(emcy)
         return [self.protocol.emcy(e) for e in emcys]
+
+    def link_counters(self) -> dict[str, int]:
+        """Frames the nodes discarded or made up for: bad CRC/DLC, unknown ids, SYNC gaps."""
+        counts = Counter(self.counters)
+        counts.update(self._sync.counts)
+        for module in self.modules.values():
+            counts["counter_repeats"] += module.counters.counter_repeats
+            counts["counter_jumps"] += module.counters.counter_jumps
+        return {k: v for k, v in sorted(counts.items()) if v}
 
     # ---- introspection (tests, tools) --------------------------------------------------------
     def truth(self) -> tuple[np.ndarray, np.ndarray]:

@@ -8,8 +8,10 @@ import sys
 from pathlib import Path
 
 from firmware_sim.arm import ArmSimulator
+from firmware_sim.faults import Fault
 from firmware_sim.runner import SimRunner
-from mus_hil.errors import ConfigError, MusHilError
+from mus_hil.errors import EXIT_FAILED, BusError, ConfigError, MusHilError
+from mus_hil.fault_injection import injected_counts
 from mus_hil.protocol import Protocol
 from mus_hil.rig import load_rig
 from mus_hil.transport import BusPort, open_bus, parse_bus_spec
@@ -48,6 +50,8 @@ def serve(args: argparse.Namespace) -> int:
     arm = ArmSimulator(rig, protocol, mode=args.mode)
     bus = open_bus(spec)
     runner = SimRunner(BusPort(bus), arm)
+    arm.on_emcy = lambda emcy: print(f"firmware-sim: {describe_emcy(emcy)} at sim time {arm.sim_time:.3f} s",
+                                     flush=True)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: runner.stop())
     print(f"firmware-sim: nodes {', '.join(map(str, rig.node_ids))} on {spec.text} ({args.mode})", flush=True)
@@ -55,12 +59,29 @@ def serve(args: argparse.Namespace) -> int:
         runner.run()
     finally:
         bus.shutdown()
+    if isinstance(runner.error, BusError):
+        print(f"firmware-sim: bus error: {runner.error}", file=sys.stderr)
+        return EXIT_FAILED
     if runner.error is not None:
         raise MusHilError(f"simulator failed: {runner.error!r}")
+    counters = {**arm.link_counters(), **injected_counts(bus)}
     print(f"firmware-sim: stopped after {arm.cycles} cycles; frames in {runner.frames_in}, "
           f"out {runner.frames_out}; faults "
-          + ", ".join(f"node {n}: 0x{m.faults:02X}" for n, m in arm.modules.items()), flush=True)
+          + ", ".join(f"node {n}: 0x{m.faults:02X}" for n, m in arm.modules.items())
+          + ("; " + ", ".join(f"{k} {v}" for k, v in counters.items()) if counters else ""), flush=True)
     return 0
+
+
+def describe_emcy(emcy) -> str:
+    """One line for an EMCY the simulator sends: node, CiA 301 code, vendor fault."""
+    if emcy.error_code == 0:
+        return f"node {emcy.node_id} EMCY 0x0000 error reset"
+    try:
+        name = Fault(emcy.fault_code).name
+    except ValueError:
+        name = f"fault {emcy.fault_code}"
+    return (f"node {emcy.node_id} EMCY 0x{emcy.error_code:04X} {name} (detail {emcy.detail}); "
+            "torque zero, brake on, latched")
 
 
 if __name__ == "__main__":

@@ -47,7 +47,6 @@ class JointModule:
     last_counter: int | None = None
     last_command_time: float | None = None
     bad_frame_run: int = 0
-    tx_counter: int = 0
     limit_active: bool = False
 
     # ---- NMT ---------------------------------------------------------------------------
@@ -79,7 +78,6 @@ class JointModule:
         self._drop_command()
         self.last_counter = None
         self.bad_frame_run = 0
-        self.tx_counter = 0
 
     def _drop_command(self) -> None:
         self.command_torque = 0.0
@@ -181,8 +179,3 @@ class JointModule:
         if self.limit_active:
             bits |= _STATUS_LIMIT
         return bits
-
-    def next_tx_counter(self) -> int:
-        counter = self.tx_counter
-        self.tx_counter = (counter + 1) & 0xF
-        return counter

@@ -56,3 +56,7 @@ class SafeStop(MusHilError):
         super().__init__(reason)
         self.reason = reason
         self.exit_code = exit_code
+
+
+class BusError(Exception):
+    """The bus failed at run time: bus-off, a send refused, the connection lost. Safe stop."""

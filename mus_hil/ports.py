@@ -25,6 +25,7 @@ class TappedPort:
         self.port = port
         self.tap = tap
         self.clock = clock
+        self.synchronous = getattr(port, "synchronous", False)
 
     def send(self, frame: Frame) -> None:
         self.port.send(frame)
@@ -50,7 +51,10 @@ class DirectLink:
 
     `node` is anything with `boot(now)`, `handle(frame, now)` and `tick(now)` returning frames
     (the firmware simulator). Time is the node's simulated time, so a run is deterministic.
+    Synchronous: when `recv` finds nothing, nothing more comes until the controller sends.
     """
+
+    synchronous = True
 
     def __init__(self, node, clock: Callable[[], float]) -> None:
         self.node = node

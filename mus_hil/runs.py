@@ -8,11 +8,12 @@ from dataclasses import dataclass
 from mus_hil.control import make_controller
 from mus_hil.cpu_affinity import one_cpu
 from mus_hil.errors import ConfigError, MusHilError
+from mus_hil.fault_injection import FaultInjectingPort, FaultSettings, injected_counts
 from mus_hil.ports import DirectLink, Port, TappedPort
 from mus_hil.protocol import Protocol
 from mus_hil.rig import RigConfig
 from mus_hil.session import ControllerSession, RunResult, SessionObserver
-from mus_hil.transport import BusPort, open_bus, parse_bus_spec
+from mus_hil.transport import FAULT_OPTIONS, BusPort, open_bus, parse_bus_spec
 
 
 @dataclass
@@ -20,7 +21,7 @@ class RunOptions:
     controller: str = "pd"
     mode: str = "lockstep"          # lockstep | realtime | direct
     duration: float = 10.0
-    bus: str | None = None
+    bus: str | None = None          # direct mode uses only its fault options (drop=, seed=, ...)
     allow_actuation: bool = False
 
 
@@ -46,14 +47,18 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
     law = make_controller(options.controller, rig)
     if options.mode == "direct":
         arm = _simulator(rig, protocol, "lockstep", overrides)
-        port: Port = DirectLink(arm, clock=lambda: arm.sim_time)
-        if tap is not None:
-            port = TappedPort(port, tap, clock=lambda: arm.sim_time)
+        link: Port = DirectLink(arm, clock=lambda: arm.sim_time)
+        faults = _direct_faults(options.bus)
+        if faults is not None:
+            link = FaultInjectingPort(link, faults)
+        port = link if tap is None else TappedPort(link, tap, clock=lambda: arm.sim_time)
         session = ControllerSession(port, protocol, rig, law, mode="lockstep", duration=options.duration,
                                     observer=observer)
         if session_hook:
             session_hook(session)
-        return session.run()
+        result = session.run()
+        result.counters.update(injected_counts(link))
+        return result
 
     from firmware_sim.runner import SimRunner, start_in_thread  # noqa: PLC0415
 
@@ -68,7 +73,7 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         # instead of ~250 µs, deadline misses ~0.1-0.4 % instead of 0.4-1 % on this VM; docs/deploy.md).
         if options.mode == "lockstep" or (options.mode == "realtime" and not rig.realtime.cpus):
             stack.enter_context(one_cpu())     # first in, last out: the simulator thread inherits it
-        sim_bus = open_bus(spec)
+        sim_bus = open_bus(spec.without_faults())     # faults once per frame: on the controller's side
         stack.callback(sim_bus.shutdown)
         ctrl_bus = _open_controller_bus(spec, rig, options.mode)
         stack.callback(ctrl_bus.shutdown)
@@ -85,6 +90,7 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         if session_hook:
             session_hook(session)
         result = session.run()
+        result.counters.update(injected_counts(ctrl_bus))
         if runner.error is not None:
             raise MusHilError(f"firmware simulator failed: {runner.error!r}")
         return result
@@ -114,6 +120,18 @@ def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
                                     observer=observer)
         if session_hook:
             session_hook(session)
-        return session.run()
+        result = session.run()
+        result.counters.update(injected_counts(bus))
+        return result
     finally:
         bus.shutdown()
+
+
+def _direct_faults(bus: str | None) -> FaultSettings | None:
+    """Fault options of a bus spec, for the in-memory link of direct mode."""
+    if not bus:
+        return None
+    spec = parse_bus_spec(bus)
+    if not any(k in spec.options for k in FAULT_OPTIONS):
+        return None
+    return FaultSettings.from_options(spec.options)

@@ -9,6 +9,9 @@ SYNC k is due at wall time start + k·T, from the drift-free timer or the kernel
 (mus_hil/cycle_clock.py). A realtime cycle whose feedback misses its deadline holds the last
 command (resent, fresh alive counter); skipped slots, feedback misses and commands sent after the
 next SYNC are deadline misses; `safety.deadline_miss_limit` of them in a row stop the run safely.
+A lockstep cycle whose feedback is lost on the bus (no usable JointState within
+`safety.feedback_timeout_s`) is held the same way and counted; the limit in a row stops it too,
+as does the limit within twice as many cycles (mus_hil/feedback.py decides what is usable).
 Every cycle is timed (mus_hil/timing.py). The loop knows nothing about python-can: it talks
 through a Port.
 """
@@ -17,19 +20,19 @@ from __future__ import annotations
 
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from mus_hil.control.base import ControlLaw, ControlOutput, Measurement
 from mus_hil.cycle_clock import DriftFreeTimer, SyncCounter, sync_counters
-from mus_hil.errors import EXIT_FAILED, EXIT_STOPPED, ConfigError, FrameError, SafeStop
+from mus_hil.errors import EXIT_FAILED, EXIT_STOPPED, BusError, ConfigError, FrameError, SafeStop
+from mus_hil.feedback import FeedbackGate
 from mus_hil.metrics import TrackingMetrics
 from mus_hil.node_checks import node_problems, state_name
 from mus_hil.ports import Port
 from mus_hil.protocol import (
-    CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, NmtCommand, NmtState, Protocol,
-    StatusBit)
+    CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, NmtCommand, NmtState, Protocol)
 from mus_hil.realtime_setup import gc_paused
 from mus_hil.rig import RigConfig
 from mus_hil.timing import NAN, CycleTiming, TimingStats
@@ -109,7 +112,10 @@ class ControllerSession:
         self._status: dict[int, JointStatus] = {}
         self._command_counter = 0
         self._sync_counter = 0
-        self._states: list[JointState | None] = [None] * len(self.node_ids)
+        self._feedback = FeedbackGate(self.node_ids, [m.limits for m in rig.modules], self.period)
+        self._states = self._feedback.states     # this cycle's accepted JointStates (None: not yet)
+        self._recent_misses: deque[bool] = deque(maxlen=2 * rig.safety.deadline_miss_limit)
+        self._consecutive_misses = 0
         self._feedback_time = NAN
         self._last_measurement: Measurement | None = None
         self._last_torque = tuple(0.0 for _ in self.node_ids)
@@ -139,6 +145,10 @@ class ControllerSession:
             with gc_paused(self.rig.realtime.gc if self.mode == "realtime" else "off"):
                 self._cycle_loop()
         except SafeStop as stop:
+            self._safe_stop(stop.reason)
+            return self._result(False, stop.reason, stop.exit_code, started)
+        except BusError as exc:          # bus-off, a send refused, the connection lost
+            stop = SafeStop(f"bus error: {exc}")
             self._safe_stop(stop.reason)
             return self._result(False, stop.reason, stop.exit_code, started)
         except BaseException:
@@ -211,7 +221,7 @@ class ControllerSession:
             if cycle > total:
                 break
             measurement = self._collect_feedback(timing)
-            if measurement is None:         # realtime feedback miss: hold the last command
+            if measurement is None:         # feedback miss: hold the last command
                 if self._commanded:
                     self._send_commands(self._last_torque, CommandMode.TORQUE)
                 timing.command = self.wall()
@@ -310,6 +320,7 @@ class ControllerSession:
             if self._frame_age(frame) > self.period:
                 skipped += 1
                 continue
+            self._sync_counter = counter        # the nodes answer it with its low 4 bits
             self._sync_epoch = frame.timestamp
             return CycleTiming(index, NAN, seen, NAN, NAN, NAN, skipped)
 
@@ -338,17 +349,18 @@ class ControllerSession:
         return timing.sync + self.period * self.rig.realtime.feedback_deadline
 
     def _receive_states(self, deadline: float) -> bool:
-        """Fill self._states with this cycle's JointStates until `deadline`; True when all came."""
-        states = self._states
-        for i in range(len(states)):
-            states[i] = None
-        pending = len(states)
-        while pending:
+        """Fill self._states with this cycle's usable JointStates until `deadline`; True when all
+        came. Before giving up it takes what already arrived (a stall of this process alone costs
+        nothing); on a synchronous port (direct link) an empty inbox means nothing more will come."""
+        gate = self._feedback
+        gate.begin(self._sync_counter)
+        synchronous = getattr(self.port, "synchronous", False)
+        while gate.pending:
             remaining = deadline - self.wall()
-            if remaining <= 0:
-                return False
-            frame = self.port.recv(remaining)
+            frame = self.port.recv(remaining if remaining > 0 else 0.0)
             if frame is None:
+                if synchronous or remaining <= 0:
+                    return False
                 continue
             if self.sync_source == "periodic" and frame.arbitration_id == self._sync_id:
                 self._pending_sync = frame          # the next cycle began before this one's feedback
@@ -358,32 +370,51 @@ class ControllerSession:
                 if self._is_stale(frame):
                     self.counters["stale_feedback"] += 1   # answers an earlier SYNC: arrived late
                     continue
-                index = self._index[state.node_id]
-                if states[index] is None:
-                    pending -= 1
-                states[index] = state
+                refused = gate.offer(state)
+                if refused:
+                    self.counters[refused] += 1
         self._feedback_time = self.wall()
         return True
 
     def _collect_feedback(self, timing: CycleTiming) -> Measurement | None:
-        """This cycle's measurement; None when a realtime cycle missed its feedback deadline."""
-        if not self._receive_states(self._feedback_deadline(timing)):
-            missing = ", ".join(str(n) for n, s in zip(self.node_ids, self._states) if s is None)
-            if self.mode == "lockstep":
-                raise SafeStop(f"no JointState from node(s) {missing} within "
-                               f"{self.rig.safety.feedback_timeout * 1e3:.0f} ms of SYNC (cycle {timing.cycle})")
-            timing.miss = "feedback"
-            return None
-        timing.feedback = self._feedback_time
-        states = self._states
-        for state in states:
-            if state.status & StatusBit.FAULT:
-                raise SafeStop(f"node {state.node_id} reports a fault (status 0x{state.status:X})")
+        """This cycle's measurement; None when the cycle missed its feedback (the caller holds)."""
+        self._receive_states(self._feedback_deadline(timing))
+        states = self._feedback.finish()
+        faulted = self._feedback.faulted()
+        if faulted:
+            raise SafeStop(f"node(s) {', '.join(map(str, faulted))} report a fault in their JointState status")
         self._check_heartbeats()
+        if states is None:
+            timing.miss = "feedback"
+            self._missed(timing.cycle, self._feedback.missing())
+            return None
+        self._consecutive_misses = 0
+        self._recent_misses.append(False)
+        timing.feedback = self._feedback_time
         measurement = Measurement(tuple(s.position for s in states), tuple(s.velocity for s in states),
                                   tuple(s.joint_torque for s in states))
         self._last_measurement = measurement
         return measurement
+
+    def _missed(self, cycle: int, missing: list[int]) -> None:
+        """Count a feedback miss. Stop after the limit in a row (lockstep; realtime counts every
+        deadline miss in _finish_cycle), or the limit within twice as many cycles (both modes: a
+        frozen node's repeated frame matches the 4-bit counter once every 16 cycles)."""
+        self.counters["feedback_misses"] += 1
+        self._consecutive_misses += 1
+        self._recent_misses.append(True)
+        limit = self.rig.safety.deadline_miss_limit
+        recent = sum(self._recent_misses)
+        names = ", ".join(map(str, missing))
+        in_a_row = self.mode == "lockstep" and self._consecutive_misses >= limit
+        if in_a_row or recent >= limit:
+            refused = ", ".join(f"{k.replace('_', ' ')} {self.counters[k]}" for k in (
+                "stale_state", "duplicate_state", "implausible_state") if self.counters[k])
+            span = (f"for {self._consecutive_misses} consecutive cycles" if in_a_row
+                    else f"in {recent} of the last {len(self._recent_misses)} cycles")
+            raise SafeStop(f"no usable JointState from node(s) {names} {span}"
+                           + (f" (refused: {refused})" if refused else ""))
+        self.observer.on_event("feedback_miss", f"cycle {cycle}: no usable JointState from node(s) {names}")
 
     def _guard(self, torque: tuple[float, ...]) -> tuple[float, ...]:
         out = []
@@ -423,14 +454,7 @@ class ControllerSession:
             self._last_heard[node_id] = self.wall()
             return message
         if isinstance(message, Heartbeat):
-            self._nmt_state[node_id] = message.state
-            self._last_heard[node_id] = self.wall()
-            if self._running:
-                if message.state == NmtState.BOOT_UP:
-                    raise SafeStop(f"node {node_id} rebooted during the run")
-                if message.state != NmtState.OPERATIONAL:
-                    raise SafeStop(f"node {node_id} left OPERATIONAL during the run "
-                                   f"(now {state_name(message.state)})")
+            self._on_heartbeat(node_id, message.state)
         elif isinstance(message, Emcy):
             if message.error_code != 0:
                 raise SafeStop(f"node {node_id} EMCY 0x{message.error_code:04X} "
@@ -440,6 +464,19 @@ class ControllerSession:
         else:
             self.counters["ignored"] += 1      # our own SYNC/NMT/commands echoed by some buses
         return None
+
+    def _on_heartbeat(self, node_id: int, state: int) -> None:
+        previous = self._nmt_state.get(node_id)
+        self._nmt_state[node_id] = state
+        self._last_heard[node_id] = self.wall()
+        if not self._running:
+            return
+        if state == NmtState.BOOT_UP:
+            raise SafeStop(f"node {node_id} rebooted during the run")
+        # Two heartbeats in a row, so one corrupted state byte does not stop a run; a node out of
+        # OPERATIONAL applies no torque anyway: this is the controller noticing.
+        if state != NmtState.OPERATIONAL and state == previous:
+            raise SafeStop(f"node {node_id} left OPERATIONAL during the run (now {state_name(state)})")
 
     def _check_heartbeats(self) -> None:
         now = self.wall()

@@ -8,7 +8,8 @@ from urllib.parse import parse_qsl, urlsplit
 
 import can
 
-from mus_hil.errors import BusOpenError
+from mus_hil.errors import BusError, BusOpenError
+from mus_hil.fault_injection import FaultInjectingBus, FaultSettings
 from mus_hil.protocol.messages import Frame
 
 
@@ -20,6 +21,12 @@ class BusSpec:
     channel: str
     options: dict[str, object] = field(default_factory=dict)
     text: str = ""
+
+    def without_faults(self) -> "BusSpec":
+        """The same bus without fault-injection options (e.g. the simulator's side of a demo)."""
+        options = {k: v for k, v in self.options.items() if k not in FAULT_OPTIONS}
+        return BusSpec(self.interface, self.channel, options, self.text.split("?", 1)[0] + (
+            "?" + "&".join(f"{k}={v}" for k, v in options.items()) if options else ""))
 
     @property
     def is_virtual(self) -> bool:
@@ -66,7 +73,12 @@ def parse_bus_spec(text: str) -> BusSpec:
     channel, _, query = rest.partition("?")
     if not interface or not channel:
         raise BusOpenError(f"bad bus spec {text!r}: interface and channel are both required")
+    if interface not in can.interfaces.VALID_INTERFACES:
+        raise BusOpenError(f"unknown bus interface {interface!r} in {text!r}; "
+                           f"known: {', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
     options = {k: _value(v) for k, v in parse_qsl(query, keep_blank_values=True)}
+    if any(k in options for k in FAULT_OPTIONS):
+        FaultSettings.from_options(options)     # a bad value fails here, before anything opens
     return BusSpec(interface, channel, options, text)
 
 
@@ -78,9 +90,7 @@ def open_bus(spec: BusSpec | str, *, receive_own_messages: bool = False) -> can.
     """Open a python-can bus with explicit arguments only (no python-can config files)."""
     if isinstance(spec, str):
         spec = parse_bus_spec(spec)
-    if spec.interface not in can.interfaces.VALID_INTERFACES:
-        raise BusOpenError(f"unknown bus interface {spec.interface!r} in {spec.text!r}; "
-                           f"known: {', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+    faults = FaultSettings.from_options(spec.options) if any(k in spec.options for k in FAULT_OPTIONS) else None
     kwargs = {k: v for k, v in spec.options.items() if k not in FAULT_OPTIONS}
     if receive_own_messages:
         kwargs["receive_own_messages"] = True
@@ -89,9 +99,8 @@ def open_bus(spec: BusSpec | str, *, receive_own_messages: bool = False) -> can.
     except Exception as exc:  # backends raise OSError, CanError, ImportError, ValueError...
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BusOpenError(f"cannot open bus {spec.text!r}: {detail}") from None
-    if any(k in spec.options for k in FAULT_OPTIONS):
-        from mus_hil.fault_injection import FaultInjectingBus  # noqa: PLC0415
-        bus = FaultInjectingBus(bus, spec.options)
+    if faults is not None:
+        bus = FaultInjectingBus(bus, faults)
     return bus
 
 
@@ -114,9 +123,14 @@ def to_frame(message: can.Message) -> Frame:
     return Frame(message.arbitration_id, bytes(message.data), message.timestamp)
 
 
+# SocketCAN error-frame class bit (linux/can/error.h): the controller went bus-off.
+CAN_ERR_BUSOFF = 0x40
+
+
 class BusPort:
     """A Port over a python-can bus: send/recv Frames. Error and remote frames are skipped
-    (and counted), extended ids are passed as unknown frames to the protocol layer."""
+    (and counted), extended ids are passed as unknown frames to the protocol layer. A bus that
+    fails (send refused, bus-off error frame, connection lost) raises BusError."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
@@ -129,13 +143,28 @@ class BusPort:
         return self.bus.send_periodic([to_message(f) for f in frames], period)
 
     def send(self, frame: Frame) -> None:
-        self.bus.send(to_message(frame))
+        try:
+            self.bus.send(to_message(frame))
+        except (can.CanError, OSError) as exc:
+            raise BusError(f"send of 0x{frame.arbitration_id:03X} failed: {_first_line(exc)}") from None
 
     def recv(self, timeout: float | None) -> Frame | None:
-        message = self.bus.recv(timeout)
+        try:
+            message = self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            raise BusError(f"receive failed: {_first_line(exc)}") from None
+        except Exception as exc:  # e.g. can_remote's WebsocketClosed: the bridge went away
+            if type(exc).__module__.split(".")[0] != "can_remote":
+                raise
+            raise BusError(f"connection to the bus lost: {_first_line(exc)}") from None
         if message is None:
             return None
-        if message.is_error_frame or message.is_remote_frame:
+        if message.is_error_frame:
+            if message.arbitration_id & CAN_ERR_BUSOFF:
+                raise BusError("the CAN controller reported bus-off (error frame)")
+            self.error_frames += 1
+            return Frame(-1, bytes(message.data), message.timestamp)
+        if message.is_remote_frame:
             self.error_frames += 1
             return Frame(-1, b"", message.timestamp)
         arbitration_id = message.arbitration_id | (0x8000_0000 if message.is_extended_id else 0)
@@ -143,3 +172,8 @@ class BusPort:
 
     def close(self) -> None:
         self.bus.shutdown()
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

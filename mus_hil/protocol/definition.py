@@ -75,7 +75,7 @@ MESSAGES: tuple[MessageSpec, ...] = (
         SignalSpec("Velocity", 24, 16, signed=True, scale=1e-3, unit="rad/s"),
         SignalSpec("JointTorque", 40, 16, signed=True, scale=1e-3, unit="Nm",
                    comment="link-side torque sensor reading"),
-        SignalSpec("Counter", 56, 4, comment="alive counter, +1 per frame mod 16"),
+        SignalSpec("Counter", 56, 4, comment="alive counter: low 4 bits of the SYNC counter answered"),
         SignalSpec("Status", 60, 4, comment="bit0 torque enabled, bit1 fault, bit2 limit, bit3 brake"),
     ), per_node=True, from_controller=False, cycle_time_ms=1,
         comment="TPDO1: sampled at every SYNC"),

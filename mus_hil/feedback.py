@@ -1,0 +1,92 @@
+"""Which JointState frames a cycle may use. Pure: no bus, no clock.
+
+A node answers SYNC k with a JointState whose counter is the low 4 bits of k. Per cycle the
+gate accepts, per node, the first frame with the expected counter that is physically plausible,
+and says why it refused the others:
+
+- `stale_state`: another cycle's answer (late after a stall, reordered) or a frozen node
+  repeating itself;
+- `duplicate_state`: a second copy for this cycle (the first one wins);
+- `implausible_state`: the position moved further than the velocity limit allows since the
+  last accepted sample, or the velocity is far beyond the limit. JointState has no CRC (bus-load
+  budget), so this is what catches a corrupted frame; small corruptions pass (docs/faults.md).
+
+A fault bit counts only when two accepted samples in a row carry it: a latched fault persists
+(and comes with an EMCY, which stops the run at once), a flipped bit does not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from mus_hil.protocol import JointState, StatusBit
+from mus_hil.rig import Limits
+
+# Plausibility margins -- assumptions: 1.5x the velocity limit (the node faults at 1x) and
+# 10 position quanta of the 1e-5 rad encoding on top.
+VELOCITY_MARGIN = 1.5
+POSITION_SLACK = 1e-4
+
+
+class FeedbackGate:
+    def __init__(self, node_ids: Sequence[int], limits: Sequence[Limits], period: float) -> None:
+        self.node_ids = tuple(node_ids)
+        self._index = {n: i for i, n in enumerate(self.node_ids)}
+        self._velocity_limit = tuple(lim.velocity for lim in limits)
+        self.period = period
+        n = len(self.node_ids)
+        self.states: list[JointState | None] = [None] * n
+        self.pending = n
+        self.expected = 0
+        self._last_good: list[JointState | None] = [None] * n
+        self._cycles_since_good = [1] * n
+        self._fault_run = [0] * n
+
+    def begin(self, sync_counter: int) -> None:
+        self.expected = sync_counter & 0xF
+        for i in range(len(self.states)):
+            self.states[i] = None
+        self.pending = len(self.states)
+
+    def offer(self, state: JointState) -> str | None:
+        """None if the frame is this cycle's for its node, else the counter name of the refusal."""
+        i = self._index[state.node_id]
+        if state.counter != self.expected:
+            return "stale_state"
+        if self.states[i] is not None:
+            return "duplicate_state"
+        if not self._plausible(i, state):
+            return "implausible_state"
+        self.states[i] = state
+        self.pending -= 1
+        return None
+
+    def _plausible(self, i: int, state: JointState) -> bool:
+        limit = self._velocity_limit[i] * VELOCITY_MARGIN
+        if abs(state.velocity) > limit:
+            return False
+        last = self._last_good[i]
+        if last is None:
+            return True
+        reach = limit * self._cycles_since_good[i] * self.period + POSITION_SLACK
+        return abs(state.position - last.position) <= reach
+
+    def finish(self) -> tuple[JointState, ...] | None:
+        """Close the cycle: this cycle's states if every node answered, else None (a miss)."""
+        for i, state in enumerate(self.states):
+            if state is None:
+                self._cycles_since_good[i] += 1
+                continue
+            self._last_good[i] = state
+            self._cycles_since_good[i] = 1
+            self._fault_run[i] = self._fault_run[i] + 1 if state.status & StatusBit.FAULT else 0
+        if self.pending:
+            return None
+        return tuple(self.states)  # type: ignore[arg-type]
+
+    def missing(self) -> list[int]:
+        return [n for n, s in zip(self.node_ids, self.states) if s is None]
+
+    def faulted(self) -> list[int]:
+        """Nodes whose last two accepted samples both report a fault."""
+        return [n for n, run in zip(self.node_ids, self._fault_run) if run >= 2]
