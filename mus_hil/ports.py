@@ -64,7 +64,8 @@ class DirectLink:
     def send(self, frame: Frame) -> None:
         now = self.clock()
         replies = self.node.handle(frame, now)
-        if replies:
+        if replies:     # once per cycle (SYNC): the node's periodic frames fall due in simulated time
+            replies += self.node.tick(now)
             self.inbox.extend(self._stamp(replies, now))
 
     def recv(self, timeout: float | None) -> Frame | None:

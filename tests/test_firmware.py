@@ -62,8 +62,9 @@ def test_sync_produces_joint_state_for_every_node(arm, protocol):
     for s, q0 in zip(states, arm.rig.initial_position):
         assert s.position == pytest.approx(q0, abs=2e-5)
         assert s.status & StatusBit.BRAKE and not s.status & StatusBit.TORQUE_ENABLED
-    counters = [[m.counter for m in sync(arm, protocol, c) if isinstance(m, JointState)][0] for c in (2, 3, 4)]
-    assert counters == [1, 2, 3]
+    # the alive counter is the low 4 bits of the SYNC counter answered
+    counters = [[m.counter for m in sync(arm, protocol, c) if isinstance(m, JointState)][0] for c in (2, 3, 17)]
+    assert counters == [2, 3, 1]
 
 
 def test_status_frame_every_ten_cycles_with_protocol_version(arm, protocol):

@@ -1,0 +1,421 @@
+"""Controller-side fault handling: lost, stale, duplicated, implausible and faulted feedback, node
+loss, NMT state, EMCY, NaN, bus errors, and the one safe-stop path they all share."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import uuid
+
+import can
+import pytest
+
+from firmware_sim.arm import ArmSimulator
+from mus_hil.cli.report_table import TRACKING_BOUND_RAD
+from mus_hil.control import make_controller
+from mus_hil.control.base import ControlOutput
+from mus_hil.errors import EXIT_SAFE_STOP
+from mus_hil.fault_injection import FaultInjectingPort, FaultSettings
+from mus_hil.ports import DirectLink
+from mus_hil.protocol import CommandMode, JointCommand, JointState, Nmt, NmtCommand, Protocol, StatusBit
+from mus_hil.rig import default_rig_path, parse_rig
+from mus_hil.runs import RunOptions, run_simulated
+from mus_hil.session import ControllerSession, SessionObserver
+from mus_hil.transport import BusPort, open_bus
+
+DURATION = 0.3          # tracking seconds after a 0.5 s approach: 801 cycles
+
+
+def short_rig(*, last: bool = False, **replacements: str):
+    """The default rig with a short approach and text replacements (first match, or the last)."""
+    text = default_rig_path().read_text().replace("approach_s = 1.5", "approach_s = 0.5")
+    for old, new in replacements.items():
+        assert old in text
+        head, _, tail = text.rpartition(old) if last else ("", "", text)
+        text = head + new + tail if last else text.replace(old, new, 1)
+    return parse_rig(text, default_rig_path())
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return short_rig()
+
+
+@pytest.fixture(scope="module")
+def protocol(rig):
+    return Protocol.load(None, rig.node_ids)
+
+
+class Trace(SessionObserver):
+    def __init__(self):
+        self.rows, self.events = [], []
+
+    def on_cycle(self, record):
+        self.rows.append((record.cycle, record.measurement, record.torque))
+
+    def on_event(self, kind, message):
+        self.events.append((kind, message))
+
+
+class InterceptPort:
+    """Wraps a Port: `on_rx(frame) -> frames` may drop, change or add received frames;
+    everything sent is decoded into `sent`."""
+
+    def __init__(self, port, protocol, on_rx=None):
+        self.port = port
+        self.protocol = protocol
+        self.on_rx = on_rx or (lambda frame: [frame])
+        self.synchronous = getattr(port, "synchronous", False)
+        self.sent = []
+        self._pending = []
+
+    def send(self, frame):
+        self.sent.append(self.protocol.decode(frame.arbitration_id, frame.data))
+        self.port.send(frame)
+
+    def recv(self, timeout):
+        while not self._pending:
+            frame = self.port.recv(timeout)
+            if frame is None:
+                return None
+            self._pending += self.on_rx(frame)
+        return self._pending.pop(0)
+
+
+def direct_session(rig, protocol, *, on_rx=None, law=None, faults=None, duration=DURATION, observer=None):
+    arm = ArmSimulator(rig, protocol)
+    link = DirectLink(arm, clock=lambda: arm.sim_time)
+    inner = FaultInjectingPort(link, faults) if faults else link
+    port = InterceptPort(inner, protocol, on_rx)
+    session = ControllerSession(port, protocol, rig, law or make_controller("pd", rig), duration=duration,
+                                observer=observer)
+    return session, port, arm
+
+
+def assert_safe_stop_sequence(port, node_ids=(1, 2)):
+    """The last frames sent are zero torque (IDLE) to every node, then NMT stop to all."""
+    tail = port.sent[-(len(node_ids) + 1):]
+    assert [c.node_id for c in tail[:-1]] == list(node_ids)
+    assert all(isinstance(c, JointCommand) and c.torque == 0.0 and c.mode == CommandMode.IDLE for c in tail[:-1])
+    assert tail[-1] == Nmt(NmtCommand.STOP, 0)
+
+
+# ---- lost frames degrade gracefully --------------------------------------------------------------
+
+def test_one_percent_loss_completes_with_bounded_error_and_counts_misses(rig, protocol):
+    options = RunOptions(mode="direct", duration=2.0, bus="virtual:x?drop=0.01&seed=1")
+    result = run_simulated(rig, protocol, options)
+    assert result.completed, result.reason
+    c = result.counters
+    assert c["injected_tx_dropped"] > 0 and c["injected_rx_dropped"] > 0
+    # every lost SYNC or JointState costs exactly one held cycle; lost commands cost none
+    assert 0 < c["feedback_misses"] <= c["injected_tx_dropped"] + c["injected_rx_dropped"]
+    assert max(result.metrics.rms_error()) < TRACKING_BOUND_RAD
+    tracking_cycles = round(2.0 / rig.cycle_period) + 1
+    assert tracking_cycles - c["feedback_misses"] <= result.metrics.samples < tracking_cycles
+
+
+def test_lossy_lockstep_bus_run_equals_the_lossy_direct_run(rig, protocol):
+    """Seeded per-frame decisions: the same frames are lost over the bus as in memory, the node
+    makes up lost SYNCs from the counter, so the trajectories are identical."""
+    spec = f"virtual:{uuid.uuid4().hex[:8]}?drop=0.01&seed=3"
+    direct, bus = Trace(), Trace()
+    a = run_simulated(rig, protocol, RunOptions(mode="direct", duration=DURATION, bus=spec), observer=direct)
+    b = run_simulated(rig, protocol, RunOptions(mode="lockstep", duration=DURATION, bus=spec), observer=bus)
+    assert a.completed and b.completed, (a.reason, b.reason)
+    assert a.counters["feedback_misses"] == b.counters["feedback_misses"] > 0
+    assert bus.rows == direct.rows
+
+
+def test_duplicates_and_reordering_are_detected_and_counted(rig, protocol):
+    settings = FaultSettings(duplicate=0.05, reorder=0.05, seed=2)
+    session, port, arm = direct_session(rig, protocol, faults=settings)
+    result = session.run()
+    assert result.completed, result.reason
+    assert result.counters["duplicate_state"] > 0 and result.counters["stale_state"] > 0
+    assert arm.link_counters()["sync_repeated"] > 0        # duplicated SYNCs do not advance the plant
+    assert max(result.metrics.rms_error()) < TRACKING_BOUND_RAD
+
+
+def test_lost_sync_is_made_up_by_the_node_from_the_counter(rig, protocol):
+    """Dropping every 10th SYNC on its way to the node: simulated time still equals cycle time."""
+    arm = ArmSimulator(rig, protocol)
+    link = DirectLink(arm, clock=lambda: arm.sim_time)
+    syncs = {"n": 0}
+
+    class DropSync:
+        synchronous = True
+
+        def send(self, frame):
+            if frame.arbitration_id == 0x080:
+                syncs["n"] += 1
+                if syncs["n"] % 10 == 0:
+                    return
+            link.send(frame)
+
+        def recv(self, timeout):
+            return link.recv(timeout)
+
+    session = ControllerSession(DropSync(), protocol, rig, make_controller("pd", rig), duration=DURATION)
+    result = session.run()
+    assert result.completed, result.reason
+    # the run's last SYNC k reached the node (k = cycles, not a multiple of 10): time is k periods
+    assert arm.sim_time == pytest.approx(result.cycles * rig.cycle_period)
+    assert result.counters["feedback_misses"] == result.cycles // 10
+
+
+def test_consecutive_misses_stop_the_run_naming_the_node(rig, protocol):
+    def lose_node2(frame):
+        return [] if frame.arbitration_id == 0x182 and state["cycle"] > 100 else [frame]
+    state = {"cycle": 0}
+
+    class Count(SessionObserver):
+        def on_cycle(self, record):
+            state["cycle"] = record.cycle
+
+    session, port, _ = direct_session(rig, protocol, on_rx=lose_node2, observer=Count())
+    result = session.run()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason == "no usable JointState from node(s) 2 for 50 consecutive cycles"
+    assert result.counters["feedback_misses"] == rig.safety.deadline_miss_limit
+    assert_safe_stop_sequence(port)
+
+
+def test_frozen_node_repeating_its_counter_is_stale_and_stops_the_run(rig, protocol):
+    seen = []
+
+    def freeze_node1(frame):
+        if frame.arbitration_id != 0x181:
+            return [frame]
+        seen.append(frame)
+        return [seen[min(len(seen), 40) - 1]]       # from the 40th on, the same frame again and again
+
+    rig = short_rig(**{"deadline_miss_limit = 50": "deadline_miss_limit = 20"})
+    session, _, _ = direct_session(rig, protocol, on_rx=freeze_node1)
+    result = session.run()
+    assert not result.completed
+    # the frozen frame's counter matches once every 16 cycles, so the misses are not all consecutive
+    assert result.reason.startswith("no usable JointState from node(s) 1 in 20 of the last 40 cycles")
+    assert "refused: stale state" in result.reason and result.counters["stale_state"] >= 20
+
+
+def test_implausible_jump_is_refused_once_and_the_run_goes_on(rig, protocol):
+    jumped = {"done": False, "n": 0}
+
+    def corrupt_once(frame):
+        if frame.arbitration_id == 0x181:
+            jumped["n"] += 1
+            if jumped["n"] == 300:
+                state = protocol.decode(frame.arbitration_id, frame.data)
+                jumped["done"] = True
+                return [protocol.joint_state(dataclasses.replace(state, position=state.position + 0.5))]
+        return [frame]
+
+    session, _, _ = direct_session(rig, protocol, on_rx=corrupt_once)
+    result = session.run()
+    assert jumped["done"] and result.completed, result.reason
+    assert result.counters["implausible_state"] == 1 and result.counters["feedback_misses"] == 1
+
+
+def _set_fault_bit(protocol, frame):
+    state = protocol.decode(frame.arbitration_id, frame.data)
+    return protocol.joint_state(dataclasses.replace(state, status=state.status | StatusBit.FAULT))
+
+
+def test_single_fault_bit_is_ignored_two_in_a_row_stop(rig, protocol):
+    count = {"n": 0}
+
+    def flip(frame, at):
+        if frame.arbitration_id == 0x182:
+            count["n"] += 1
+            if count["n"] in at:
+                return [_set_fault_bit(protocol, frame)]
+        return [frame]
+
+    session, _, _ = direct_session(rig, protocol, on_rx=lambda f: flip(f, {200}))
+    assert session.run().completed
+    count["n"] = 0
+    session, port, _ = direct_session(rig, protocol, on_rx=lambda f: flip(f, {200, 201}))
+    result = session.run()
+    assert not result.completed and result.reason == "node(s) 2 report a fault in their JointState status"
+    assert_safe_stop_sequence(port)
+
+
+# ---- node faults and state ----------------------------------------------------------------------
+
+def test_node_emcy_stops_the_run_at_once(protocol):
+    """A position limit inside the trajectory: the node faults, sends EMCY, the run stops."""
+    rig = short_rig(last=True, **{"position_rad = [-2.5, 2.5]": "position_rad = [-0.02, 2.5]"})
+    session, port, arm = direct_session(rig, protocol)
+    result = session.run()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason.startswith("node 2 EMCY 0x8612 (fault code 3")
+    assert arm.modules[2].applied_torque() == 0.0 and arm.modules[2].faults
+    assert_safe_stop_sequence(port)
+
+
+def test_node_leaving_operational_is_noticed(protocol):
+    """Within two heartbeat periods (the tracking-error bound is raised so it does not fire first)."""
+    rig = short_rig(**{"max_tracking_error_rad = 0.2": "max_tracking_error_rad = 1.0"})
+    arm_holder = {}
+
+    def stop_node2_later(frame):
+        arm = arm_holder["arm"]
+        if arm.cycles == 150 and frame.arbitration_id == 0x182:   # another master stops node 2
+            return [frame] + arm.handle(protocol.nmt(NmtCommand.STOP, 2), arm.sim_time)
+        return [frame]
+
+    session, port, arm = direct_session(rig, protocol, on_rx=stop_node2_later, duration=2.0)
+    arm_holder["arm"] = arm
+    result = session.run()
+    assert not result.completed
+    assert result.reason == "node 2 left OPERATIONAL (heartbeat state STOPPED)"
+
+
+def test_non_finite_torque_is_a_safe_stop(rig, protocol):
+    class NanAfter:
+        name = "nan"
+
+        def __init__(self):
+            self.inner, self.calls = make_controller("pd", rig), 0
+
+        def step(self, t, measurement, reference):
+            self.calls += 1
+            out = self.inner.step(t, measurement, reference)
+            return ControlOutput((out.torque[0], math.nan) if self.calls > 50 else out.torque)
+
+    session, port, arm = direct_session(rig, protocol, law=NanAfter())
+    result = session.run()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason == "controller produced a non-finite torque for node 2"
+    assert_safe_stop_sequence(port)
+    assert all(not m.torque_active for m in arm.modules.values())
+
+
+def test_torque_saturation_is_counted(protocol):
+    rig = short_rig(**{"kp = [60.0, 40.0]": "kp = [6000.0, 40.0]"})
+    session, port, _ = direct_session(rig, protocol)
+    result = session.run()
+    assert result.counters["torque_saturated"] > 0
+    assert all(abs(c.torque) <= 2.0 for c in port.sent if isinstance(c, JointCommand) and c.node_id == 1)
+
+
+# ---- bus errors ------------------------------------------------------------------------------------
+
+class FailingBus(can.BusABC):
+    """A virtual bus whose transmit path fails (bus-off) after `ok_sends` frames."""
+
+    def __init__(self, channel, ok_sends):
+        self.inner = can.Bus(interface="virtual", channel=channel)
+        self.ok_sends = ok_sends
+        self.channel_info = "failing"
+        super().__init__(channel=channel)
+
+    def send(self, msg, timeout=None):
+        if self.ok_sends <= 0:
+            raise can.CanOperationError("Transmit failed: bus-off")
+        self.ok_sends -= 1
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner.recv(timeout), True
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def _bus_session(rig, protocol, channel, controller_bus):
+    from firmware_sim.runner import SimRunner, start_in_thread
+    arm = ArmSimulator(rig, protocol)
+    sim_bus = can.Bus(interface="virtual", channel=channel)
+    runner = SimRunner(BusPort(sim_bus), arm)
+    thread = start_in_thread(runner)
+    session = ControllerSession(BusPort(controller_bus), protocol, rig, make_controller("pd", rig),
+                                duration=DURATION)
+    return session, arm, (runner, thread, sim_bus)
+
+
+def _close(parts):
+    runner, thread, sim_bus = parts
+    runner.stop()
+    thread.join(5)
+    sim_bus.shutdown()
+
+
+def test_send_failure_is_a_safe_stop_naming_the_bus_error(rig, protocol):
+    channel = uuid.uuid4().hex[:8]
+    bus = FailingBus(channel, ok_sends=300)
+    session, arm, parts = _bus_session(rig, protocol, channel, bus)
+    try:
+        result = session.run()
+    finally:
+        _close(parts)
+        bus.shutdown()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason.startswith("bus error: send of 0x") and "bus-off" in result.reason
+    assert result.counters["safe_stop_send_failed"] == 1     # the stop frames could not go out either
+
+
+def test_bus_off_error_frame_is_a_safe_stop_and_other_error_frames_are_counted(rig, protocol):
+    channel = uuid.uuid4().hex[:8]
+    bus = can.Bus(interface="virtual", channel=channel)
+    session, arm, parts = _bus_session(rig, protocol, channel, bus)
+    injector = can.Bus(interface="virtual", channel=channel)
+
+    def inject():
+        while arm.cycles < 100:
+            threading.Event().wait(0.002)
+        for _ in range(3):
+            injector.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(8)))  # controller problem
+        while arm.cycles < 200:
+            threading.Event().wait(0.002)
+        injector.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)))      # bus-off
+
+    thread = threading.Thread(target=inject)
+    thread.start()
+    try:
+        result = session.run()
+    finally:
+        thread.join(10)
+        injector.shutdown()
+        _close(parts)
+        bus.shutdown()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason == "bus error: the CAN controller reported bus-off (error frame)"
+    assert result.counters["bus_error_frames"] == 3
+
+
+def test_garbage_frames_are_counted_and_never_crash_the_run(rig, protocol):
+    """Unknown ids, wrong DLCs, extended ids and a node the rig does not have, flooding the bus."""
+    channel = uuid.uuid4().hex[:8]
+    bus = can.Bus(interface="virtual", channel=channel)
+    session, arm, parts = _bus_session(rig, protocol, channel, bus)
+    babbler = can.Bus(interface="virtual", channel=channel)
+    done = threading.Event()
+    garbage = [can.Message(arbitration_id=0x555, data=b"\x01", is_extended_id=False),
+               can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False),       # wrong DLC
+               can.Message(arbitration_id=0x201, data=b"\x00" * 8, is_extended_id=False),     # command, DLC 8
+               can.Message(arbitration_id=0x183, data=b"\x00" * 8, is_extended_id=False),     # node 3
+               can.Message(arbitration_id=0x181, data=b"\x00" * 8, is_extended_id=True)]
+
+    def babble():
+        while not done.is_set():
+            for message in garbage:
+                babbler.send(message)
+            done.wait(0.001)
+
+    thread = threading.Thread(target=babble)
+    thread.start()
+    try:
+        result = session.run()
+    finally:
+        done.set()
+        thread.join(5)
+        babbler.shutdown()
+        _close(parts)
+        bus.shutdown()
+    assert result.completed, result.reason
+    assert result.counters["unknown_id"] > 0 and result.counters["bad_dlc"] > 0
+    assert arm.counters["bad_dlc"] > 0 and arm.modules[1].counters.dlc_errors > 0
