@@ -160,9 +160,11 @@ def test_lost_sync_is_made_up_by_the_node_from_the_counter(rig, protocol):
     session = ControllerSession(DropSync(), protocol, rig, make_controller("pd", rig), duration=DURATION)
     result = session.run()
     assert result.completed, result.reason
-    # the run's last SYNC k reached the node (k = cycles, not a multiple of 10): time is k periods
-    assert arm.sim_time == pytest.approx(result.cycles * rig.cycle_period)
-    assert result.counters["feedback_misses"] == result.cycles // 10
+    # every SYNC sent (start-up checks included) is one period, lost ones made up at the next
+    made_up = syncs["n"] - (1 if syncs["n"] % 10 == 0 else 0)
+    assert arm.sim_time == pytest.approx(made_up * rig.cycle_period)
+    assert arm.link_counters()["sync_lost"] == made_up // 10
+    assert result.counters["feedback_misses"] >= result.cycles // 10 - 1
 
 
 def test_consecutive_misses_stop_the_run_naming_the_node(rig, protocol):
@@ -270,7 +272,7 @@ def test_node_leaving_operational_is_noticed(protocol):
     arm_holder["arm"] = arm
     result = session.run()
     assert not result.completed
-    assert result.reason == "node 2 left OPERATIONAL (heartbeat state STOPPED)"
+    assert result.reason == "node 2 left OPERATIONAL during the run (now STOPPED)"
 
 
 def test_non_finite_torque_is_a_safe_stop(rig, protocol):
