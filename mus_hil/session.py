@@ -32,7 +32,8 @@ from mus_hil.metrics import TrackingMetrics
 from mus_hil.node_checks import node_problems, state_name
 from mus_hil.ports import Port
 from mus_hil.protocol import (
-    CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, NmtCommand, NmtState, Protocol)
+    CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, NmtCommand, NmtState, Protocol,
+    StatusBit)
 from mus_hil.realtime_setup import gc_paused
 from mus_hil.rig import RigConfig
 from mus_hil.timing import NAN, CycleTiming, TimingStats
@@ -116,6 +117,7 @@ class ControllerSession:
         self._states = self._feedback.states     # this cycle's accepted JointStates (None: not yet)
         self._recent_misses: deque[bool] = deque(maxlen=2 * rig.safety.deadline_miss_limit)
         self._consecutive_misses = 0
+        self._left_operational: dict[int, int] = {}     # node -> the non-OPERATIONAL state it reported
         self._feedback_time = NAN
         self._last_measurement: Measurement | None = None
         self._last_torque = tuple(0.0 for _ in self.node_ids)
@@ -384,6 +386,8 @@ class ControllerSession:
         if faulted:
             raise SafeStop(f"node(s) {', '.join(map(str, faulted))} report a fault in their JointState status")
         self._check_heartbeats()
+        if self._left_operational:
+            self._confirm_left_operational()
         if states is None:
             timing.miss = "feedback"
             self._missed(timing.cycle, self._feedback.missing())
@@ -406,8 +410,8 @@ class ControllerSession:
         limit = self.rig.safety.deadline_miss_limit
         recent = sum(self._recent_misses)
         names = ", ".join(map(str, missing))
-        in_a_row = self.mode == "lockstep" and self._consecutive_misses >= limit
-        if in_a_row or recent >= limit:
+        in_a_row = self._consecutive_misses >= limit
+        if (in_a_row and self.mode == "lockstep") or (recent >= limit and not in_a_row):
             refused = ", ".join(f"{k.replace('_', ' ')} {self.counters[k]}" for k in (
                 "stale_state", "duplicate_state", "implausible_state") if self.counters[k])
             span = (f"for {self._consecutive_misses} consecutive cycles" if in_a_row
@@ -473,10 +477,26 @@ class ControllerSession:
             return
         if state == NmtState.BOOT_UP:
             raise SafeStop(f"node {node_id} rebooted during the run")
-        # Two heartbeats in a row, so one corrupted state byte does not stop a run; a node out of
-        # OPERATIONAL applies no torque anyway: this is the controller noticing.
-        if state != NmtState.OPERATIONAL and state == previous:
+        if state == NmtState.OPERATIONAL:
+            if self._left_operational.pop(node_id, None) is not None:
+                self.counters["bad_heartbeat"] += 1      # contradicted: a corrupted state byte
+            return
+        # Confirmed by the node's next JointState (no torque enabled) or a second heartbeat, so
+        # one corrupted state byte does not stop a run; a node out of OPERATIONAL applies no
+        # torque anyway: this is the controller noticing within a cycle.
+        if state == previous or self._left_operational.get(node_id) == state:
             raise SafeStop(f"node {node_id} left OPERATIONAL during the run (now {state_name(state)})")
+        self._left_operational[node_id] = state
+
+    def _confirm_left_operational(self) -> None:
+        for node_id, state in list(self._left_operational.items()):
+            sample = self._states[self._index[node_id]]
+            if sample is None or not self._commanded:
+                continue
+            if not sample.status & StatusBit.TORQUE_ENABLED:
+                raise SafeStop(f"node {node_id} left OPERATIONAL during the run (now {state_name(state)})")
+            del self._left_operational[node_id]          # still applying torque: the heartbeat lied
+            self.counters["bad_heartbeat"] += 1
 
     def _check_heartbeats(self) -> None:
         now = self.wall()

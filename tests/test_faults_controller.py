@@ -390,7 +390,8 @@ def test_bus_off_error_frame_is_a_safe_stop_and_other_error_frames_are_counted(r
 
 
 def test_garbage_frames_are_counted_and_never_crash_the_run(rig, protocol):
-    """Unknown ids, wrong DLCs, extended ids and a node the rig does not have, flooding the bus."""
+    """Unknown ids, wrong DLCs, extended ids and a node the rig does not have, flooding the bus:
+    counted by controller and nodes alike, the run goes on."""
     channel = uuid.uuid4().hex[:8]
     bus = can.Bus(interface="virtual", channel=channel)
     session, arm, parts = _bus_session(rig, protocol, channel, bus)
@@ -398,7 +399,6 @@ def test_garbage_frames_are_counted_and_never_crash_the_run(rig, protocol):
     done = threading.Event()
     garbage = [can.Message(arbitration_id=0x555, data=b"\x01", is_extended_id=False),
                can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False),       # wrong DLC
-               can.Message(arbitration_id=0x201, data=b"\x00" * 8, is_extended_id=False),     # command, DLC 8
                can.Message(arbitration_id=0x183, data=b"\x00" * 8, is_extended_id=False),     # node 3
                can.Message(arbitration_id=0x181, data=b"\x00" * 8, is_extended_id=True)]
 
@@ -420,4 +420,6 @@ def test_garbage_frames_are_counted_and_never_crash_the_run(rig, protocol):
         bus.shutdown()
     assert result.completed, result.reason
     assert result.counters["unknown_id"] > 0 and result.counters["bad_dlc"] > 0
-    assert arm.counters["bad_dlc"] > 0 and arm.modules[1].counters.dlc_errors > 0
+    assert arm.counters["bad_dlc"] > 0 and arm.counters["unknown_id"] > 0
+    # (bad frames on a node's own command id are the node's business: too many in a row fault it,
+    # test_faults_node.py)

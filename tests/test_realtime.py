@@ -111,10 +111,12 @@ def test_misses_beyond_the_tolerance_fail_a_completed_run(protocol):
     assert "exceed the tolerance" in result.reason
 
 
-def test_lockstep_still_stops_on_the_first_missing_feedback(rig, protocol):
+def test_lockstep_holds_a_cycle_whose_feedback_is_lost(rig, protocol):
+    """Lockstep degrades like realtime (issue 6): one lost answer is one held, counted cycle."""
     session, _, _ = fake_session(rig, protocol, mode="lockstep", configure=lambda n: n.drop.add(10))
     result = session.run()
-    assert result.exit_code == EXIT_SAFE_STOP and "no JointState from node(s) 1, 2" in result.reason
+    assert result.completed, result.reason
+    assert result.counters["feedback_misses"] == 1 and result.timing["feedback_misses"] == 1
 
 
 # ---- the pieces -------------------------------------------------------------------------------
