@@ -37,6 +37,10 @@ def short_rig(*, last: bool = False, **replacements: str):
     return parse_rig(text, default_rig_path())
 
 
+def with_miss_limit(rig, limit: int):
+    return dataclasses.replace(rig, safety=dataclasses.replace(rig.safety, deadline_miss_limit=limit))
+
+
 @pytest.fixture(scope="module")
 def rig():
     return short_rig()
@@ -179,7 +183,8 @@ def test_consecutive_misses_stop_the_run_naming_the_node(rig, protocol):
     session, port, _ = direct_session(rig, protocol, on_rx=lose_node2, observer=Count())
     result = session.run()
     assert not result.completed and result.exit_code == EXIT_SAFE_STOP
-    assert result.reason == "no usable JointState from node(s) 2 for 50 consecutive cycles"
+    limit = rig.safety.deadline_miss_limit
+    assert result.reason == f"no usable JointState from node(s) 2 for {limit} consecutive cycles"
     assert result.counters["feedback_misses"] == rig.safety.deadline_miss_limit
     assert_safe_stop_sequence(port)
 
@@ -193,7 +198,7 @@ def test_frozen_node_repeating_its_counter_is_stale_and_stops_the_run(rig, proto
         seen.append(frame)
         return [seen[min(len(seen), 40) - 1]]       # from the 40th on, the same frame again and again
 
-    rig = short_rig(**{"deadline_miss_limit = 50": "deadline_miss_limit = 20"})
+    rig = with_miss_limit(short_rig(), 20)
     session, _, _ = direct_session(rig, protocol, on_rx=freeze_node1)
     result = session.run()
     assert not result.completed
