@@ -6,7 +6,6 @@ import json
 
 from mus_hil.cli import main
 from mus_hil.experiments.cases import RunSpec, run_case
-from mus_hil.experiments.frame_loss import FrameDroppingPort
 
 KEYS = ("rms_error_rad", "rms_torque_nm", "max_error_rad", "integral_cost", "final_weights")
 
@@ -41,25 +40,10 @@ def test_experiment_bad_input_exits_2(capsys):
     assert main(["experiment", "robustness", "--cases", "earthquake"]) == 2
 
 
-class _Loop:
-    def __init__(self):
-        self.sent = []
-        self.inbox = []
-
-    def send(self, frame):
-        self.sent.append(frame)
-
-    def recv(self, timeout):
-        return self.inbox.pop(0) if self.inbox else None
-
-
-def test_frame_dropper_is_seeded_and_drops_about_the_rate():
-    from mus_hil.protocol.messages import Frame
-    runs = []
-    for _ in range(2):
-        loop = _Loop()
-        port = FrameDroppingPort(loop, 0.1, seed=4)
-        for i in range(2000):
-            port.send(Frame(0x80, b"", 0.0) if i % 2 else Frame(0x201, bytes(8), 0.0))
-        runs.append(len(loop.sent))
-    assert runs[0] == runs[1] and 1700 < runs[0] < 1900
+def test_frame_loss_case_loses_frames_and_stays_bounded():
+    """The robustness experiment's 1 % frame loss goes through mus_hil.fault_injection."""
+    result = run_case(RunSpec("acd", case="frame_loss_1pct", mode="direct", duration=1.0, trace_every=1000,
+                              frame_loss=0.01, frame_loss_seed=3))
+    assert result["completed"], result["reason"]
+    assert result["frames_dropped"] > 0
+    assert max(result["rms_error_rad"]) < 5e-3

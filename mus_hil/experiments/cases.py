@@ -76,17 +76,13 @@ def run_case(spec: RunSpec) -> dict:
                              torque_noise_scale=spec.torque_noise_scale, external_torque=spec.pulse)
     bus = f"virtual:experiment_{os.getpid()}_{time.monotonic_ns()}"
     holder: dict = {}
-    port_wrapper = None
     if spec.frame_loss > 0:
-        from mus_hil.experiments.frame_loss import bus_faults_available, frame_loss_wrapper  # noqa: PLC0415
-        if bus_faults_available():
-            bus += f"?drop={spec.frame_loss:g}&seed={spec.frame_loss_seed}"
-        else:
-            port_wrapper = frame_loss_wrapper(spec.frame_loss, spec.frame_loss_seed, holder)
+        # mus_hil.fault_injection: on the virtual bus in lockstep, on the in-memory link in direct mode.
+        bus += f"?drop={spec.frame_loss:g}&seed={spec.frame_loss_seed}"
     options = RunOptions(controller=spec.controller, mode=spec.mode, duration=spec.duration, bus=bus)
     started = time.monotonic()
     result = run_simulated(rig, protocol, options, observer=observer, overrides=overrides,
-                           session_hook=lambda s: _hook(s, holder, port_wrapper))
+                           session_hook=lambda s: holder.setdefault("session", s))
     law = holder["session"].law
     out = {
         "case": spec.case, "controller": spec.controller, "mode": spec.mode, "duration_s": spec.duration,
@@ -97,7 +93,7 @@ def run_case(spec: RunSpec) -> dict:
         "final_weights": getattr(law, "weights", None),
         "initial_weights": getattr(law, "initial_weights", None),
         "counters": dict(result.counters),
-        "frames_dropped": _dropped(holder, result.counters),
+        "frames_dropped": _dropped(result.counters),
         "wall_time_s": time.monotonic() - started,
         "trace": {k: v.tolist() for k, v in observer.arrays().items()},
     }
@@ -107,17 +103,10 @@ def run_case(spec: RunSpec) -> dict:
     return out
 
 
-def _dropped(holder: dict, counters: dict) -> int | None:
-    if "dropper" in holder:
-        return holder["dropper"].dropped
-    found = [v for k, v in counters.items() if "drop" in k]
+def _dropped(counters: dict) -> int | None:
+    """Frames the fault injection dropped, both directions (None when none was injected)."""
+    found = [v for k, v in counters.items() if k.startswith("injected_") and k.endswith("_dropped")]
     return sum(found) if found else None
-
-
-def _hook(session, holder: dict, port_wrapper) -> None:
-    holder["session"] = session
-    if port_wrapper is not None:
-        session.port = port_wrapper(session.port)
 
 
 def run_all(specs: list[RunSpec], jobs: int, progress=None) -> list[dict]:
