@@ -71,7 +71,10 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         # Realtime in one process too: the threads still take turns under the GIL, and on one CPU a
         # hand-off is a context switch instead of a cross-CPU wake-up (SYNC -> feedback p50 ~190
         # instead of ~250 µs, deadline misses ~0.1-0.4 % instead of 0.4-1 % on this VM; docs/deploy.md).
-        if options.mode == "lockstep" or (options.mode == "realtime" and not rig.realtime.cpus):
+        # Not with python-can's periodic-SYNC thread (sync = "periodic" off SocketCAN): a third thread
+        # on that CPU starves it.
+        if options.mode == "lockstep" or (options.mode == "realtime" and not rig.realtime.cpus
+                                          and rig.realtime.sync != "periodic"):
             stack.enter_context(one_cpu())     # first in, last out: the simulator thread inherits it
         sim_bus = open_bus(spec.without_faults())     # faults once per frame: on the controller's side
         stack.callback(sim_bus.shutdown)

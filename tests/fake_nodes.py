@@ -54,17 +54,25 @@ class FakeNodes:
         self.loop_syncs = 0
         self._started = False
         self._held: list[Frame] = []
+        self._periodic = None
+        self._periodic_sent = 0
+        self.periodic_times: list[float] = []
+        self.bus_log: list[Frame] = []          # controller-direction frames, ours and the task's
         self._deliver(arm.boot(clock()))
 
-    def _deliver(self, frames) -> None:
-        now = self.clock()
+    def _deliver(self, frames, at: float | None = None) -> None:
+        at = self.clock() if at is None else at
         for frame in frames:
             if not self._silenced(frame):
-                self.inbox.append(frame._replace(timestamp=now))
+                self.inbox.append(frame._replace(timestamp=at))
 
     def send(self, frame: Frame) -> None:
         self.sent.append((self.clock(), frame))
-        replies = self.arm.handle(frame, self.clock())
+        self.bus_log.append(frame)
+        self._to_nodes(frame, self.clock())
+
+    def _to_nodes(self, frame: Frame, at: float) -> None:
+        replies = self.arm.handle(frame, at)
         message = self.protocol.decode(frame.arbitration_id, frame.data)
         if isinstance(message, Nmt) and message.command == NmtCommand.START:
             self._started = True
@@ -77,23 +85,57 @@ class FakeNodes:
             if n in self.drop or n in self.late:
                 replies = [f for f in replies if not self._is_state(f)]
                 if n in self.late:
-                    self._held = [f._replace(timestamp=self.clock()) for f in states]
+                    self._held = [f._replace(timestamp=at) for f in states]
             if n in self.stall:
                 self.clock.stall = self.stall[n]
             if n in self.at:
                 replies = list(replies) + list(self.at[n](self.arm))
-        self._deliver(replies)
+        self._deliver(replies, at)
+
+    # ---- a periodic SYNC task, as the kernel's BCM runs it: on time, whatever the controller does
+    def start_periodic(self, frames: list[Frame], period: float) -> "FakeNodes":
+        self._periodic = (list(frames), period, self.clock())
+        self._periodic_sent = 0
+        return self
+
+    def stop(self) -> None:
+        """The periodic task's stop()."""
+        self._periodic = None
+
+    def _run_periodic(self, until: float) -> bool:
+        """Emit every periodic SYNC due by `until`; True when one was."""
+        emitted = False
+        while self._periodic is not None:
+            frames, period, origin = self._periodic
+            due = origin + self._periodic_sent * period
+            if due > until:
+                break
+            frame = frames[self._periodic_sent % len(frames)]
+            self._periodic_sent += 1
+            self.periodic_times.append(due)
+            self.bus_log.append(frame)
+            self.inbox.append(frame._replace(timestamp=due))        # looped back to the controller
+            self._to_nodes(frame, due)
+            emitted = True
+        return emitted
 
     def _is_state(self, frame: Frame) -> bool:
         kind = self.protocol.kind_of(frame.arbitration_id)
         return kind is not None and kind[0] == "JointState"
 
     def recv(self, timeout: float | None) -> Frame | None:
+        self._run_periodic(self.clock())
         while self.inbox and self._silenced(self.inbox[0]):
             self.inbox.popleft()
         if not self.inbox:
-            self.clock.now += timeout or 0.0        # nothing came while we waited
-            self._deliver(self.arm.tick(self.clock()))
+            until = self.clock() + (timeout or 0.0)         # nothing came while we waited ...
+            if self._periodic is not None:
+                frames, period, origin = self._periodic
+                until = min(until, origin + self._periodic_sent * period)   # ... until the next SYNC
+            self.clock.now = max(self.clock.now, until) + self.clock.stall
+            self.clock.stall = 0.0
+            if not self._run_periodic(self.clock()):
+                self._deliver(self.arm.tick(self.clock()))
         return self.inbox.popleft() if self.inbox else None
 
     def _silenced(self, frame: Frame) -> bool:
@@ -111,7 +153,7 @@ class FakeNodes:
         """Per loop SYNC, the commands sent before the next one."""
         groups: list[list[JointCommand]] = []
         started = False
-        for message in self.decoded_sent():
+        for message in (self.protocol.decode(f.arbitration_id, f.data) for f in self.bus_log):
             if isinstance(message, Nmt) and message.command == NmtCommand.START:
                 started = True
             elif started and isinstance(message, Sync):

@@ -225,13 +225,57 @@ def test_gc_is_disabled_only_inside_the_loop():
 
 
 # ---- periodic SYNC (python-can send_periodic; the kernel's BCM on SocketCAN) --------------------
+@pytest.fixture(scope="module")
+def periodic_rig():
+    return quick_rig(load_rig(), sync="periodic", miss_tolerance=0.1)
+
+
+def test_periodic_sync_paces_the_cycles_by_its_counter(periodic_rig, protocol):
+    session, nodes, _ = fake_session(periodic_rig, protocol)
+    result = session.run()
+    assert result.completed and result.exit_code == 0, result.reason
+    assert result.timing["sync_source"] == "periodic" and result.timing["deadline_misses"] == 0
+    slots = round((periodic_rig.trajectory.approach_s + 0.2) / periodic_rig.cycle_period) + 1
+    assert result.timing["cycles"] == slots
+    assert not any(f.arbitration_id == 0x080 for _, f in nodes.sent)      # the task sends SYNC, not us
+    groups = nodes.commands_after_each_sync()
+    assert all(len(g) == 2 for g in groups[:slots])                        # one command per node per SYNC
+    # The task is stopped before the safe stop: the zero commands and NMT stop are the last frames.
+    last_sent = nodes.sent[-1][0]
+    assert nodes._periodic is None and nodes.periodic_times[-1] <= last_sent
+    last = nodes.decoded_sent()[-3:]
+    assert all(is_zero_idle(c) for c in last[:2]) and last[2] == Nmt(NmtCommand.STOP, 0)
+
+
+def test_periodic_sync_backlog_after_a_stall_is_skipped_not_bursted(periodic_rig, protocol):
+    period = periodic_rig.cycle_period
+    session, nodes, _ = fake_session(periodic_rig, protocol, configure=lambda n: n.stall.update({60: 10.5 * period}))
+    result = session.run()
+    assert result.completed, result.reason
+    # The SYNCs that queued up while we stalled were a period or more old when read: skipped.
+    assert result.timing["skipped_cycles"] == 10 and result.timing["max_misses_in_a_row"] == 10
+    groups = nodes.commands_after_each_sync()
+    assert sum(1 for g in groups if not g) == 10 and all(len(g) in (0, 2) for g in groups)
+
+
+def test_periodic_sync_feedback_miss_holds_the_command(periodic_rig, protocol):
+    session, nodes, _ = fake_session(periodic_rig, protocol, configure=lambda n: n.drop.add(25))
+    result = session.run()
+    assert result.completed and result.timing["feedback_misses"] == 1
+    groups = nodes.commands_after_each_sync()
+    assert [c.torque for c in groups[24]] == [c.torque for c in groups[23]]
+
+
 def test_periodic_sync_drives_the_cycle_over_a_virtual_bus(protocol):
-    """On a virtual bus send_periodic is python-can's thread; the session code is the one that
-    runs on the rig's BCM. Timing is not asserted, only that the cycles follow the counters."""
-    rig = replace(quick_rig(load_rig(), sync="periodic", miss_tolerance=1.0),
-                  safety=replace(load_rig().safety, deadline_miss_limit=100_000))
+    """On a virtual bus send_periodic is python-can's thread (the fake-clock tests above cover the
+    cycle logic that runs on the rig's BCM); here the real frames go round. Nothing is timed."""
+    base = quick_rig(load_rig(), sync="periodic", miss_tolerance=1.0)
+    # Gains low enough that no scheduling delay on a loaded machine can destabilise the loop.
+    rig = replace(base, safety=replace(base.safety, deadline_miss_limit=100_000),
+                  controller={**base.controller, "pd": {"kp": [6.0, 4.0], "kd": [0.08, 0.05]}})
     result = run_simulated(rig, protocol, RunOptions(mode="realtime", duration=0.2, bus="virtual:periodic"))
     assert result.timing["sync_source"] == "periodic"
     assert result.completed, result.reason
     slots = round((rig.trajectory.approach_s + 0.2) / rig.cycle_period) + 1
-    assert result.timing["cycles"] + result.timing["skipped_cycles"] >= slots - 1
+    # Slots run or given up never exceed the SYNCs counted (a backlog at the very end is not counted).
+    assert 0 < result.timing["cycles"] and result.timing["cycles"] + result.timing["skipped_cycles"] <= slots
