@@ -146,11 +146,11 @@ def test_full_queue_counts_drops_and_logs_them(tmp_path, protocol):
 
 def test_lossless_recorder_waits_instead_of_dropping(tmp_path, protocol):
     recorder = Recorder.open(tmp_path / "lossless.mcap", protocol.source.text, queue_size=4, lossless=True)
-    frames = cycle_frames(protocol, 40)
+    frames = cycle_frames(protocol, 8)
     for t, frame, direction in frames:
         recorder.on_frame(frame, direction, t / 1e9)
     stats = recorder.close()
-    assert (stats.frames, stats.dropped) == (len(frames), 0)
+    assert (stats.frames, stats.dropped) == (len(frames), 0) and stats.waits > 0
 
 
 def test_writer_process_failure_is_reported_not_raised(tmp_path, protocol):

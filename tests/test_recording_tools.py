@@ -14,7 +14,7 @@ import can
 import pytest
 
 from mus_hil.cli import main
-from mus_hil.errors import ConfigError
+from mus_hil.errors import ConfigError, LogFileError
 from mus_hil.protocol import Protocol
 from mus_hil.recording import replay_timing, throughput
 from mus_hil.recording.can_plugin import McapReader, McapWriter
@@ -23,6 +23,7 @@ from mus_hil.recording.log_reader import RunLog
 from mus_hil.recording.passive import record_bus
 from mus_hil.recording.raw_frame import RawFrame
 from mus_hil.recording.replay import Selection, check_actuation, replay, selected
+from mus_hil.recording.replay_source import stream
 from mus_hil.rig import load_rig
 
 from conftest import REPO
@@ -149,6 +150,21 @@ def test_replay_refuses_actuation_on_a_real_bus_and_says_why(demo_log, capsys):
     # The nodes' frames alone pass the check (and then this machine has no SocketCAN to open).
     nodes_only = mus_hil(capsys, "replay", str(demo_log), "--bus", "socketcan:can0", "--direction", "node")
     assert nodes_only.returncode == 2 and "refusing" not in nodes_only.stderr and "cannot open bus" in nodes_only.stderr
+
+
+def test_replay_source_process_streams_the_selection(tmp_path, demo_log):
+    log = RunLog(demo_log)
+    decoder = FrameDecoder(Protocol.load().database)
+    key = lambda r: (r.log_time, r.arbitration_id, r.data, r.direction, r.is_extended)  # noqa: E731
+    for ids, direction in ((frozenset({0x181, 0x201}), "all"), (None, "node")):
+        expected = [key(r) for r in selected(log.raw_frames(), Selection(ids, direction), decoder)]
+        assert [key(r) for r in stream(demo_log, ids=ids, direction=direction, dbc=None)] == expected
+    (tmp_path / "bad.mcap").write_bytes(b"garbage" * 10)
+    with pytest.raises(LogFileError, match="not an MCAP file"):
+        list(stream(tmp_path / "bad.mcap", ids=None, direction="all", dbc=None))
+    frames = stream(demo_log, ids=None, direction="all", dbc=None)
+    next(frames)
+    frames.close()                       # a stopped replay ends its reader
 
 
 def test_unknown_ids_count_as_actuation_risk():

@@ -5,13 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import sys
 import threading
 from pathlib import Path
 
 from mus_hil.cli.options import positive_float, write_json
-
-REPLAY_SWITCH_INTERVAL_S = 0.0005     # assumption: 0.5 ms, see run()
 
 
 def can_id(text: str) -> list[int]:
@@ -57,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from mus_hil.recording.decoding import FrameDecoder  # noqa: PLC0415
     from mus_hil.recording.log_reader import RunLog  # noqa: PLC0415
     from mus_hil.recording.log_sources import log_protocol  # noqa: PLC0415
-    from mus_hil.recording.replay import Selection, check_actuation, prefetched, replay, selected  # noqa: PLC0415
+    from mus_hil.recording.replay import Selection, check_actuation, replay, selected  # noqa: PLC0415
+    from mus_hil.recording.replay_source import stream  # noqa: PLC0415
     from mus_hil.transport import open_bus, parse_bus_spec  # noqa: PLC0415
 
     log = RunLog(args.file)
@@ -68,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
     ids = frozenset(i for group in args.ids for i in group) if args.ids else None
     selection = Selection(ids, args.direction)
     spec = parse_bus_spec(args.bus)
-    frames = lambda: selected(log.raw_frames(), selection, decoder)  # noqa: E731
-    counts = check_actuation(frames(), decoder, spec.text, virtual=spec.is_virtual, allow=args.allow_actuation)
+    counts = check_actuation(selected(log.raw_frames(), selection, decoder), decoder, spec.text,
+                             virtual=spec.is_virtual, allow=args.allow_actuation)
     if not sum(counts.values()):
         print("nothing to replay: no frame matches the selection")
         return 0
@@ -79,15 +77,12 @@ def run(args: argparse.Namespace) -> int:
     bus = open_bus(spec)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    # The sender waits on the GIL while the reader thread parses; a short switch interval bounds
-    # that wait (5 ms by default). This process does nothing else, so the global setting is ours.
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(REPLAY_SWITCH_INTERVAL_S)
+    # The log is read by a child process (replay_source): this one only sends.
+    frames = lambda: stream(args.file, ids=ids, direction=args.direction, dbc=args.dbc)  # noqa: E731
     try:
-        stats = replay(lambda: prefetched(frames()), lambda raw: bus.send(to_message(raw, channel=None)),
+        stats = replay(frames, lambda raw: bus.send(to_message(raw, channel=None)),
                        speed=args.speed, loop=args.loop, stop=stop)
     finally:
-        sys.setswitchinterval(switch)
         for s, h in previous.items():
             signal.signal(s, h)
         bus.shutdown()

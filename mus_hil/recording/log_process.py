@@ -43,7 +43,8 @@ def read_message(stream):
 
 def _detach_from_the_control_loop() -> None:
     """Ignore the terminal's and the service manager's signals (the parent decides when the log
-    ends), and drop any realtime policy or CPU pinning inherited from the controller."""
+    ends), and drop any realtime policy or CPU pinning inherited from the controller. Normal
+    priority, not lower: a lockstep run goes as fast as its log is written."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
     try:
@@ -53,10 +54,6 @@ def _detach_from_the_control_loop() -> None:
     try:
         os.sched_setaffinity(0, range(os.cpu_count() or 1))
     except (AttributeError, OSError, ValueError):
-        pass
-    try:
-        os.nice(5)    # assumption: below the controller, above idle work
-    except OSError:
         pass
 
 

@@ -8,7 +8,7 @@ a complete chunk every `flush_interval`, so a killed run loses at most that much
 Full queue: in wall-clock time (`lossless=False`: realtime runs, passive recording) the item is
 dropped and counted, never waited for; drops are logged as events and in the end record. In
 simulated time (`lossless=True`: lockstep and direct runs, where waiting only slows the run
-down) the producer waits for room, up to `lossless_wait` per item.
+down) the producer waits for room, up to LOSSLESS_WAIT per item, and counts the waits.
 """
 
 from __future__ import annotations
@@ -35,7 +35,10 @@ from mus_hil.recording.raw_frame import RawFrame
 DEFAULT_QUEUE_SIZE = 65536
 DEFAULT_FLUSH_INTERVAL = 1.0      # s: the most a SIGKILL can lose -- assumption
 SHIP_INTERVAL = 0.02              # s: the shipper wakes 50 times a second, not once per frame
-LOSSLESS_WAIT = 1.0               # s: a lossless producer gives up on an item after this
+MAX_BATCH = 4096                  # items per message to the writer: a backlog moves in steps of ~0.15 s
+# s: a lossless producer gives up on an item (and counts a drop) after this; well under the
+# simulated firmware's 1 s idle watchdog, which a longer stall of the loop would trip.
+LOSSLESS_WAIT = 0.25
 _STOP = object()
 
 
@@ -49,11 +52,14 @@ class RecordingStats:
     cycles: int = 0
     events: int = 0
     dropped: int = 0              # queue full: never written
+    waits: int = 0                # lossless mode: the loop waited for the writer (simulated time only)
     error: str | None = None      # the writer failed (e.g. disk full); what came after is lost
 
     def summary(self) -> str:
         text = (f"recorded {self.path}: {self.frames} frames, {self.cycles} controller cycles, "
                 f"{self.dropped} dropped")
+        if self.waits:
+            text += f" (the run waited {self.waits} times for the log writer: frame gaps, not lost data)"
         if self.error:
             text += f"; RECORDING FAILED: {self.error}"
         return text
@@ -111,13 +117,18 @@ class Recorder:
     # ---- producer side: the control thread; cheap, and never waits in wall-clock time ----
     def _put(self, item) -> None:
         try:
-            if self.lossless:
-                self._queue.put(item, timeout=LOSSLESS_WAIT)
-            else:
-                self._queue.put_nowait(item)
-            self.accepted += 1
+            self._queue.put_nowait(item)
         except queue.Full:
-            self.stats.dropped += 1
+            if not self.lossless:
+                self.stats.dropped += 1
+                return
+            self.stats.waits += 1
+            try:
+                self._queue.put(item, timeout=LOSSLESS_WAIT)
+            except queue.Full:
+                self.stats.dropped += 1
+                return
+        self.accepted += 1
 
     def on_frame(self, frame: Frame, direction: str, timestamp: float) -> None:
         """FrameTap hook (TappedPort)."""
@@ -141,18 +152,21 @@ class Recorder:
 
     # ---- shipper thread -----------------------------------------------------------------
     def _ship_loop(self) -> None:
+        backlog = False
         while True:
-            self._wake.wait(self.ship_interval)
+            if not backlog:
+                self._wake.wait(self.ship_interval)
             batch, stop = self._drain()
             if batch:
                 self._ship(batch)
             if stop:
                 return
+            backlog = len(batch) >= MAX_BATCH
 
     def _drain(self) -> tuple[list, bool]:
         batch = []
         get = self._queue.get_nowait
-        while True:
+        while len(batch) < MAX_BATCH:
             try:
                 item = get()
             except queue.Empty:
@@ -197,7 +211,8 @@ class Recorder:
         reply = None
         if self.stats.error is None:
             try:
-                self.process.stdin.write(pack(("close", result, {"dropped": self.stats.dropped})))
+                producer = {"dropped": self.stats.dropped, "waits": self.stats.waits}
+                self.process.stdin.write(pack(("close", result, producer)))
                 self.process.stdin.flush()
                 reply = read_message(self.process.stdout)
             except OSError as exc:

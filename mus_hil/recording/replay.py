@@ -8,7 +8,6 @@ Frames go out in recorded order; a frame whose time has passed is sent at once.
 from __future__ import annotations
 
 import math
-import queue
 import threading
 from array import array
 import time
@@ -21,55 +20,6 @@ from mus_hil.recording.raw_frame import RawFrame
 
 DIRECTIONS = ("node", "controller", "all")
 START_LEAD_S = 0.02        # first frame this long after start, so it is not late by set-up work
-
-
-def prefetched(frames: Iterable[RawFrame], size: int = 100_000, warmup: int = 20_000) -> Iterator[RawFrame]:
-    """Read ahead on a thread: decompressing and parsing a chunk takes tens of ms, which must
-    not delay the frames due meanwhile. Bounded, so a long log is never all in memory; the first
-    frame is handed out once `warmup` frames (several chunks) are buffered."""
-    buffer: queue.Queue = queue.Queue(maxsize=size)
-    done = object()
-    quit_event = threading.Event()
-    ready = threading.Event()
-    failure: list[BaseException] = []
-
-    def fill() -> None:
-        try:
-            for count, raw in enumerate(frames, start=1):
-                while not quit_event.is_set():
-                    try:
-                        buffer.put(raw, timeout=0.1)
-                        break
-                    except queue.Full:
-                        ready.set()
-                if quit_event.is_set():
-                    return
-                if count >= warmup:
-                    ready.set()
-        except BaseException as exc:  # noqa: BLE001 - re-raised on the consumer's thread
-            failure.append(exc)
-        ready.set()
-        buffer.put(done)
-
-    thread = threading.Thread(target=fill, name="replay-reader", daemon=True)
-    thread.start()
-    ready.wait()
-    try:
-        while True:
-            item = buffer.get()
-            if item is done:
-                if failure:
-                    raise failure[0]
-                return
-            yield item
-    finally:
-        quit_event.set()
-        while thread.is_alive():   # unblock a reader waiting for room, then let it end
-            try:
-                buffer.get_nowait()
-            except queue.Empty:
-                pass
-            thread.join(0.05)
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,11 @@
 
 Writes a synthetic log of a 2-joint 1 kHz run with exact timestamps (SYNC at k ms, JointState
 at +50/+60 us, JointCommand at +300/+310 us, JointStatus every 10 ms, heartbeats every 100 ms),
-replays it onto an in-process virtual bus exactly as `mus-hil replay` does (prefetching reader,
-drift-free schedule), and timestamps every frame where a second bus receives it. Reports the
-sender's lateness and the receive-side error (arrival - first arrival) - (t - t0)/speed, whose
-value at the last frame is the drift over the whole log. No assertion anywhere: numbers only.
+replays it onto an in-process virtual bus exactly as `mus-hil replay` does (reader process,
+drift-free schedule), and takes the time each frame reached the bus (the virtual bus stamps it
+in send()). Reports the sender's lateness (send time - due time), the bus-side error around the
+median offset, and the drift: how far that offset moved from the first to the last tenth of
+the log. No assertion anywhere: numbers only.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import os
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 from mus_hil.protocol import JointState, JointStatus, Protocol
@@ -25,7 +25,8 @@ from mus_hil.recording.frame_logging import FrameChannels
 from mus_hil.recording.log_reader import RunLog
 from mus_hil.recording.log_writer import LogWriter
 from mus_hil.recording.raw_frame import from_frame
-from mus_hil.recording.replay import prefetched, replay
+from mus_hil.recording.replay import replay
+from mus_hil.recording.replay_source import stream
 from mus_hil.transport import open_bus
 
 
@@ -58,7 +59,7 @@ def _summary(values: list[float]) -> dict:
             "max_us": ordered[-1] * 1e6}
 
 
-def measure(duration: float = 10.0, speed: float = 1.0, switch_interval: float = 0.0005) -> dict:
+def measure(duration: float = 10.0, speed: float = 1.0) -> dict:
     protocol = Protocol.load()
     channel = f"mus_hil_replay_timing_{os.getpid()}_{threading.get_ident()}"
     with tempfile.TemporaryDirectory(prefix="mus_hil_replay_") as tmp:
@@ -66,34 +67,22 @@ def measure(duration: float = 10.0, speed: float = 1.0, switch_interval: float =
         frames = write_synthetic_log(path, duration, protocol)
         log = RunLog(path)
         sender, receiver = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
-        arrivals: list[float] = []
-        done = threading.Event()
-
-        def receive() -> None:
-            while not done.is_set() or len(arrivals) < frames:
-                if receiver.recv(0.05) is not None:
-                    arrivals.append(time.monotonic())
-                elif done.is_set():
-                    return
-
-        thread = threading.Thread(target=receive, name="replay-timing-rx", daemon=True)
-        thread.start()
-        switch = sys.getswitchinterval()
-        sys.setswitchinterval(switch_interval)
         try:
-            stats = replay(lambda: prefetched(log.raw_frames()),
+            stats = replay(lambda: stream(path, ids=None, direction="all", dbc=None),
                            lambda raw: sender.send(to_message(raw, channel=None)), speed=speed)
+            # python-can's virtual bus stamps each copy with time.time() inside send(): when the
+            # frame reached the bus, with no receiving thread competing with the sender.
+            arrivals = []
+            while (message := receiver.recv(0)) is not None:
+                arrivals.append(message.timestamp)
         finally:
-            sys.setswitchinterval(switch)
-            done.set()
-            thread.join(5.0)
             sender.shutdown()
             receiver.shutdown()
         scheduled = [raw.log_time / 1e9 / speed for raw in log.raw_frames()]
     n = min(len(arrivals), len(scheduled))
     offsets = [arrivals[i] - scheduled[i] for i in range(n)]
     result = {"log_s": duration, "speed": speed, "frames": frames, "received": len(arrivals),
-              "switch_interval_s": switch_interval, "send": stats.summary(),
+              "send": stats.summary(),
               "load_average_1min": os.getloadavg()[0]}
     if n >= 10:
         # The arrival clock's origin is unknown: errors are taken around the median offset, and

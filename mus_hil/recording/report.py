@@ -48,7 +48,8 @@ class LogReport:
 
     @property
     def matches_live(self) -> bool | None:
-        if self.live is None or self.result is None:
+        """None when there is nothing to compare (no live result with metrics in the log)."""
+        if self.live is None or self.result is None or not any(k in self.live for k in _COMPARED):
             return None
         return not self.differences
 
@@ -175,6 +176,8 @@ def format_report(report: LogReport) -> str:
         lines.append(f"recording: {recording.get('frames', 0)} frames, {recording.get('cycles', 0)} cycles, "
                      f"{recording.get('dropped', 'unknown')} dropped, {recording.get('undecodable', 0)} undecodable, "
                      f"{recording.get('unknown_ids', 0)} unknown ids"
+                     + (f"; the run waited {recording['waits']} times for the log writer (lockstep: frame gaps "
+                        "in wall time, nothing lost)" if recording.get("waits") else "")
                      + (f"; ERROR {recording['error']}" if recording.get("error") else ""))
     elif log.cut_short:
         lines.append("recording: no end record (cut short): drop counts unknown")
