@@ -56,7 +56,12 @@ class SimOverrides:
 
 
 def _clamp(value: float, limit: float) -> float:
-    return min(max(value, -limit), limit)
+    """min(max(value, -limit), limit), by comparison (NaN passes through alike)."""
+    if value > limit:
+        return limit
+    if value < -limit:
+        return -limit
+    return value
 
 
 class ArmSimulator:
@@ -75,6 +80,7 @@ class ArmSimulator:
         rng = np.random.default_rng(rig.seed)
         self.modules = {m.node_id: JointModule(m.node_id, m.limits, rig.firmware) for m in rig.modules}
         self._order = [m.node_id for m in rig.modules]
+        self._modules = [self.modules[n] for n in self._order]     # in node order, for the per-cycle loops
         self.encoders = [Encoder(m.sensor.encoder_counts_per_rev, rig.cycle_period) for m in rig.modules]
         self.torque_sensors = [
             TorqueSensor(m.sensor.torque_offset, m.sensor.torque_noise * overrides.torque_noise_scale, rng)
@@ -200,8 +206,9 @@ class ArmSimulator:
             self._integrate(behind)
 
     def _integrate(self, dt: float) -> None:
-        torques = [self.modules[n].applied_torque() for n in self._order]
-        locked = [not self.modules[n].torque_active for n in self._order]
+        modules = self._modules
+        torques = [m.applied_torque() for m in modules]
+        locked = [not m.torque_active for m in modules]
         external = self.overrides.external_torque(self.sim_time) if self.overrides.external_torque else None
         self.plant.step(torques, dt, external_torque=external, locked=locked)
         self.sim_time += dt
@@ -209,15 +216,18 @@ class ArmSimulator:
     # ---- sensing -----------------------------------------------------------------------------
     def _supervise(self) -> list[Frame]:
         """Command watchdog and position/velocity limits of every module, at the current state."""
-        q, v = self.plant.q, self.plant.v
+        q, v, _ = self.plant.readings()
         out: list[Frame] = []
-        for i, node_id in enumerate(self._order):
-            out += self._emcy_frames(self.modules[node_id].supervise(self.sim_time, float(q[i]), float(v[i])))
+        now = self.sim_time
+        for module, position, velocity in zip(self._modules, q, v):
+            emcys = module.supervise(now, position, velocity)
+            if emcys:
+                out += self._emcy_frames(emcys)
         return out
 
     def _sample(self, periods: int = 1) -> list[Frame]:
         out = self._supervise()
-        q, tau_s = self.plant.q, self.plant.joint_torque()
+        q, _, tau_s = self.plant.readings()
         elapsed = None if periods == 1 else periods * self.period     # lockstep: whole periods
         if self.mode == "realtime":
             elapsed = None
@@ -225,13 +235,12 @@ class ArmSimulator:
                 elapsed = self.sim_time - self._last_sample_time
             self._last_sample_time = self.sim_time
         counter = self._sync_counter & 0xF
-        for i, node_id in enumerate(self._order):
-            module = self.modules[node_id]
-            position, velocity = self.encoders[i].sample(float(q[i]), elapsed)
-            torque = self.torque_sensors[i].read(float(tau_s[i]))
-            out.append(self.protocol.joint_state(JointState(
-                node_id, _clamp(position, _POSITION_RANGE), _clamp(velocity, _VELOCITY_RANGE),
-                _clamp(torque, _TORQUE_RANGE), counter, module.status_bits())))
+        encode = self.protocol.joint_state_frame
+        for node_id, module, encoder, sensor, theta, tau in zip(
+                self._order, self._modules, self.encoders, self.torque_sensors, q, tau_s):
+            position, velocity = encoder.sample(theta, elapsed)
+            out.append(encode(node_id, _clamp(position, _POSITION_RANGE), _clamp(velocity, _VELOCITY_RANGE),
+                              _clamp(sensor.read(tau), _TORQUE_RANGE), counter, module.status_bits()))
         if self.cycles % self._status_every == 0:
             out += [self._status_frame(i, n) for i, n in enumerate(self._order)]
         return out

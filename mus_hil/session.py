@@ -238,11 +238,11 @@ class ControllerSession:
             timing.computed = self.wall()
             self._send_commands(torque, CommandMode.TORQUE)
             timing.command = self.wall()
-            error = tuple(q - qd for q, qd in zip(measurement.position, reference.position))
+            error = tuple([q - qd for q, qd in zip(measurement.position, reference.position)])
             self.last_error = error
             if tracking:
                 self.metrics.add(error, torque)
-            worst = max(abs(e) for e in error)
+            worst = max(map(abs, error))
             if worst > limit:
                 raise SafeStop(f"tracking error {worst:.3g} rad exceeds the safety bound "
                                f"{limit:g} rad: controller diverging")
@@ -395,8 +395,8 @@ class ControllerSession:
         self._consecutive_misses = 0
         self._recent_misses.append(False)
         timing.feedback = self._feedback_time
-        measurement = Measurement(tuple(s.position for s in states), tuple(s.velocity for s in states),
-                                  tuple(s.joint_torque for s in states))
+        measurement = Measurement(tuple([s.position for s in states]), tuple([s.velocity for s in states]),
+                                  tuple([s.joint_torque for s in states]))
         self._last_measurement = measurement
         return measurement
 

@@ -142,9 +142,14 @@ class Protocol:
         return Frame(frame_id, body + bytes((crc(body),)))
 
     def joint_state(self, state: JointState) -> Frame:
-        codec = self._state[state.node_id]
-        return Frame(codec.frame_id, codec.encode(state.position, state.velocity, state.joint_torque,
-                                                  state.counter & 0xF, state.status))
+        return self.joint_state_frame(state.node_id, state.position, state.velocity, state.joint_torque,
+                                      state.counter, state.status)
+
+    def joint_state_frame(self, node_id: int, position: float, velocity: float, joint_torque: float,
+                          counter: int, status: int) -> Frame:
+        """`joint_state` from the values themselves (the firmware's per-cycle path)."""
+        codec = self._state[node_id]
+        return Frame(codec.frame_id, codec.encode(position, velocity, joint_torque, counter & 0xF, status))
 
     def joint_status(self, status: JointStatus) -> Frame:
         return self._encode(("JointStatus", status.node_id), status.motor_current, status.temperature,
