@@ -87,7 +87,8 @@ def test_demo_log_has_decoded_channels_per_node_and_the_dbc(lockstep_log):
 
 def test_report_numbers_equal_the_live_run(tmp_path, lockstep_log, capsys):
     path, live, _ = lockstep_log
-    result = mus_hil(capsys, "report", str(path), "--json", str(tmp_path / "report.json"), "--plots", str(tmp_path / "plots"))
+    result = mus_hil(capsys, "report", str(path), "--json", str(tmp_path / "report.json"), "--plots", str(tmp_path / "plots"),
+                     "--attachments", str(tmp_path / "attached"))
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert {k: report[k] for k in live} == live        # every field of the live --json
@@ -96,6 +97,8 @@ def test_report_numbers_equal_the_live_run(tmp_path, lockstep_log, capsys):
     for line in ("RMS position error", "JointState_1", "counter err"):
         assert line in result.stdout
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["frame_gaps.png", "torque.png", "tracking.png"]
+    assert (tmp_path / "attached" / "mus_joint.dbc").read_text() == default_dbc_path().read_text()
+    assert (tmp_path / "attached" / "default.toml").read_text() == default_rig_path().read_text()
     ids = {s["id_hex"]: s for s in report["frames"]["ids"]}
     assert ids["0x080"]["count"] >= report["cycles"]                  # pre-flight SYNCs come first
     assert ids["0x201"]["count"] == report["cycles"] + 1              # one command a cycle, then the safe stop

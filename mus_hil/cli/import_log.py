@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from mus_hil.cli.options import add_rig_options
+from mus_hil.recording.run_recording import add_compression_option
 from mus_hil.protocol import Protocol
 from mus_hil.rig import load_rig
 
@@ -15,6 +16,7 @@ def register(subparsers) -> None:
     parser.add_argument("file", type=Path, metavar="IN", help="python-can log file; its suffix picks the format")
     parser.add_argument("out", type=Path, metavar="OUT.mcap")
     add_rig_options(parser)
+    add_compression_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -23,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.rig)
     protocol = Protocol.load(args.dbc, rig.node_ids)
-    counts = import_log(args.file, args.out, protocol, rig)
+    counts = import_log(args.file, args.out, protocol, rig, compression=args.compression)
     print(f"imported {counts.frames} frames into {args.out}: {counts.decoded} decoded, "
           f"{counts.unknown_ids} with ids not in the DBC, {counts.undecodable} that do not fit their message")
     return 0

@@ -8,6 +8,8 @@ import threading
 from pathlib import Path
 
 from mus_hil.cli.options import add_rig_options, load_rig_and_protocol, positive_float
+from mus_hil.errors import EXIT_SAFE_STOP, EXIT_USAGE
+from mus_hil.recording.run_recording import add_compression_option
 from mus_hil.transport import open_bus, parse_bus_spec
 
 
@@ -20,6 +22,7 @@ def register(subparsers) -> None:
     parser.add_argument("--bus", required=True, help="bus spec INTERFACE:CHANNEL[?key=value&...]")
     parser.add_argument("--duration", type=positive_float, default=None, help="seconds to record (default: until stopped)")
     add_rig_options(parser)
+    add_compression_option(parser)
     parser.set_defaults(func=run)
 
 
@@ -31,13 +34,15 @@ def run(args: argparse.Namespace) -> int:
     bus = open_bus(spec)
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        stats, reason = record_bus(bus, spec.text, args.file, rig, protocol, duration=args.duration, stop=stop,
-                                   on_started=lambda _: print(f"recording {spec.text} to {args.file}", flush=True))
+        stats, reason = record_bus(
+            bus, spec.text, args.file, rig, protocol, duration=args.duration, stop=stop,
+            compression=args.compression,
+            on_started=lambda _: print(f"recording {spec.text} to {args.file}", flush=True))
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
         bus.shutdown()
     print(f"{stats.summary()} ({reason})")
     if stats.error:
-        return 2
-    return 3 if reason.startswith("bus error") else 0
+        return EXIT_USAGE
+    return EXIT_SAFE_STOP if reason.startswith("bus error") else 0

@@ -17,6 +17,8 @@ def register(subparsers) -> None:
     parser.add_argument("--json", type=Path, default=None, help="write the report as JSON (same fields as the "
                                                                   "live run's --json, plus log and frame sections)")
     parser.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write figures (PNG) here")
+    parser.add_argument("--attachments", type=Path, default=None, metavar="DIR",
+                        help="also write the log's attachments (DBC, rig file, URDF) into DIR")
     parser.add_argument("--dbc", type=Path, default=None, help="decode with this DBC instead of the attached one")
     parser.add_argument("--rig", type=Path, default=None, help="use this rig file instead of the attached one")
     parser.set_defaults(func=run)
@@ -33,5 +35,25 @@ def run(args: argparse.Namespace) -> int:
         from mus_hil.recording.plots import write_plots  # noqa: PLC0415
         for path in write_plots(log, args.plots):
             print(f"figure: {path}")
+    if args.attachments is not None:
+        for path in write_attachments(log, args.attachments):
+            print(f"attachment: {path}")
     write_json(args.json, report.as_dict())
     return 0
+
+
+def write_attachments(log, directory: Path) -> list[Path]:
+    from mus_hil.errors import ConfigError  # noqa: PLC0415
+    written = []
+    for name, attachment in log.attachments.items():
+        relative = Path(name)
+        if relative.is_absolute() or ".." in relative.parts:
+            relative = Path(relative.name)       # a log must not write outside DIR
+        target = directory / relative
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(attachment.data)
+        except OSError as exc:
+            raise ConfigError(f"cannot write {target}: {exc.strerror or exc}") from None
+        written.append(target)
+    return written
