@@ -1,0 +1,167 @@
+"""Process faults over the loopback bridge: the firmware sim killed mid-run, the controller killed
+mid-run. What each side must do is checked on the bus itself (a third client listens) and in the
+survivor's output. Times are printed (`pytest -s`), not asserted beyond a generous ceiling (this
+VM is noisy); docs/faults.md lists the bounds and the times these tests printed."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mus_hil.errors import EXIT_SAFE_STOP
+from mus_hil.protocol import (
+    CommandMode, Emcy, JointCommand, JointState, Nmt, NmtCommand, Protocol, StatusBit, Sync)
+from mus_hil.rig import load_rig
+from mus_hil.transport import BusPort, open_bus
+
+from conftest import REPO, Bridge
+
+CEILING_S = 10.0        # far above every bound: only catches a side that never reacts
+
+
+@pytest.fixture(scope="module")
+def shared_bridge():
+    b = Bridge()
+    yield b
+    b.close()
+
+
+@pytest.fixture
+def bridge(shared_bridge):
+    return shared_bridge
+
+
+@pytest.fixture(scope="module")
+def protocol():
+    return Protocol.load(None, load_rig().node_ids)
+
+
+class Listener:
+    """A third client on the bridge: decodes what goes by."""
+
+    def __init__(self, spec: str, protocol: Protocol) -> None:
+        self.bus = open_bus(spec)
+        self.port = BusPort(self.bus)
+        self.protocol = protocol
+        self.last_sync = 0
+
+    def next(self, timeout: float):
+        frame = self.port.recv(timeout)
+        if frame is None or frame.arbitration_id < 0:
+            return None
+        try:
+            message = self.protocol.decode(frame.arbitration_id, frame.data)
+        except Exception:
+            return None
+        if isinstance(message, Sync):
+            self.last_sync = message.counter
+        return message
+
+    def wait_for(self, predicate, timeout: float, collect=None):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            message = self.next(0.05)
+            if message is None:
+                continue
+            if collect is not None:
+                collect.append(message)
+            if predicate(message):
+                return message, time.monotonic()
+        raise AssertionError("not seen on the bus in time")
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def tracking(message) -> bool:
+    """A JointState with torque enabled: the controller is running the arm."""
+    return isinstance(message, JointState) and bool(message.status & StatusBit.TORQUE_ENABLED)
+
+
+def spawn(*argv: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=REPO)
+
+
+def finish(process: subprocess.Popen, sig=signal.SIGTERM) -> tuple[str, str]:
+    if process.poll() is None:
+        process.send_signal(sig)
+    try:
+        return process.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.communicate(timeout=5)
+
+
+def start_sim(spec: str, mode: str) -> subprocess.Popen:
+    sim = spawn("firmware_sim.cli", "--bus", spec, "--mode", mode)
+    assert sim.stdout.readline().startswith("firmware-sim: nodes 1, 2"), sim.stderr.read()
+    return sim
+
+
+def test_killing_the_sim_makes_the_controller_safe_stop_naming_the_nodes(bridge, protocol):
+    listener = Listener(bridge.spec, protocol)
+    sim = start_sim(bridge.spec, "lockstep")
+    controller = spawn("mus_hil.cli", "run", "--bus", bridge.spec, "--duration", "60", "--runs-dir", "none")
+    try:
+        listener.wait_for(tracking, 60)
+        sim.kill()
+        killed = time.monotonic()
+        seen = []
+        listener.wait_for(lambda m: m == Nmt(NmtCommand.STOP, 0), CEILING_S, seen)
+        out, err = controller.communicate(timeout=CEILING_S)
+        exited = time.monotonic()
+    finally:
+        finish(controller)
+        finish(sim)
+        listener.close()
+    print(f"\nsim killed -> controller exit {exited - killed:.3f} s")
+    assert controller.returncode == EXIT_SAFE_STOP, err
+    assert "node(s) 1, 2 lost: silent for more than" in err and "safe stop (exit 3)" in err
+    assert "STOPPED: node(s) 1, 2 lost" in out
+    # the safe stop on the bus: zero torque, IDLE, to both nodes, then NMT stop
+    idle = [m for m in seen if isinstance(m, JointCommand) and m.mode == CommandMode.IDLE]
+    assert {m.node_id for m in idle} == {1, 2} and all(m.torque == 0.0 for m in idle)
+    assert exited - killed < CEILING_S
+
+
+@pytest.mark.parametrize("mode, fault_code, emcy_code", [("lockstep", 5, 0x8130), ("realtime", 1, 0x8250)])
+def test_killing_the_controller_makes_the_nodes_fault_to_zero_torque(bridge, protocol, mode, fault_code,
+                                                                     emcy_code):
+    """Lockstep: the idle watchdog (wall time, no SYNC or command); realtime: the command watchdog."""
+    rig = load_rig()
+    bound = rig.firmware.idle_watchdog if mode == "lockstep" else rig.firmware.watchdog
+    listener = Listener(bridge.spec, protocol)
+    sim = start_sim(bridge.spec, mode)
+    controller = spawn("mus_hil.cli", "run", "--bus", bridge.spec, "--mode", mode, "--duration", "60",
+                       "--runs-dir", "none")
+    try:
+        listener.wait_for(tracking, 60)
+        controller.kill()
+        killed = time.monotonic()
+        emcys = []
+        while {e.node_id for e in emcys} != {1, 2}:
+            emcy, at = listener.wait_for(lambda m: isinstance(m, Emcy), CEILING_S)
+            emcys.append(emcy)
+        # zero torque: a probe SYNC shows both nodes faulted with the brake on, torque off
+        listener.port.send(protocol.sync(listener.last_sync % 240 + 1))
+        states = []
+        while len(states) < 2:
+            state, _ = listener.wait_for(lambda m: isinstance(m, JointState), CEILING_S)
+            states.append(state)
+    finally:
+        out, _ = finish(sim)
+        finish(controller)
+        listener.close()
+    print(f"\n{mode}: controller killed -> EMCY {at - killed:.3f} s (watchdog {bound:g} s)")
+    assert {(e.node_id, e.error_code, e.fault_code) for e in emcys} == {(1, emcy_code, fault_code),
+                                                                        (2, emcy_code, fault_code)}
+    assert all(s.status & StatusBit.FAULT and s.status & StatusBit.BRAKE for s in states)
+    assert not any(s.status & StatusBit.TORQUE_ENABLED for s in states)
+    name = "IDLE_WATCHDOG" if mode == "lockstep" else "COMMAND_WATCHDOG"
+    assert f"node 1 EMCY 0x{emcy_code:04X} {name}" in out and "torque zero, brake on, latched" in out
+    assert at - killed < CEILING_S
