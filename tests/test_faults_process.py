@@ -15,7 +15,7 @@ import pytest
 from mus_hil.errors import EXIT_SAFE_STOP
 from mus_hil.protocol import (
     CommandMode, Emcy, JointCommand, JointState, Nmt, NmtCommand, Protocol, StatusBit, Sync)
-from mus_hil.rig import load_rig
+from mus_hil.rig import default_rig_path, load_rig
 from mus_hil.transport import BusPort, open_bus
 
 from conftest import REPO, Bridge
@@ -61,9 +61,12 @@ class Listener:
             self.last_sync = message.counter
         return message
 
-    def wait_for(self, predicate, timeout: float, collect=None):
+    def wait_for(self, predicate, timeout: float, collect=None, alive: subprocess.Popen | None = None):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            if alive is not None and alive.poll() is not None:
+                out, err = alive.communicate()
+                raise AssertionError(f"{alive.args[2]} exited {alive.returncode} first:\n{out}\n{err}")
             message = self.next(0.05)
             if message is None:
                 continue
@@ -97,18 +100,29 @@ def finish(process: subprocess.Popen, sig=signal.SIGTERM) -> tuple[str, str]:
         return process.communicate(timeout=5)
 
 
-def start_sim(spec: str, mode: str) -> subprocess.Popen:
-    sim = spawn("firmware_sim.cli", "--bus", spec, "--mode", mode)
+def start_sim(spec: str, mode: str, rig: list[str]) -> subprocess.Popen:
+    sim = spawn("firmware_sim.cli", "--bus", spec, "--mode", mode, *rig)
     assert sim.stdout.readline().startswith("firmware-sim: nodes 1, 2"), sim.stderr.read()
     return sim
 
 
+def slow_rig(tmp_path):
+    """The default rig at a 5 ms cycle (its URDF beside it)."""
+    text = default_rig_path().read_text()
+    assert "cycle_period_s = 0.001" in text
+    path = tmp_path / "rig-200hz.toml"
+    path.write_text(text.replace("cycle_period_s = 0.001", "cycle_period_s = 0.005", 1))
+    urdf = default_rig_path().with_name("mus_2dof.urdf")
+    (tmp_path / urdf.name).write_text(urdf.read_text())
+    return path
+
+
 def test_killing_the_sim_makes_the_controller_safe_stop_naming_the_nodes(bridge, protocol):
     listener = Listener(bridge.spec, protocol)
-    sim = start_sim(bridge.spec, "lockstep")
+    sim = start_sim(bridge.spec, "lockstep", [])
     controller = spawn("mus_hil.cli", "run", "--bus", bridge.spec, "--duration", "60", "--runs-dir", "none")
     try:
-        listener.wait_for(tracking, 60)
+        listener.wait_for(tracking, 60, alive=controller)
         sim.kill()
         killed = time.monotonic()
         seen = []
@@ -130,17 +144,20 @@ def test_killing_the_sim_makes_the_controller_safe_stop_naming_the_nodes(bridge,
 
 
 @pytest.mark.parametrize("mode, fault_code, emcy_code", [("lockstep", 5, 0x8130), ("realtime", 1, 0x8250)])
-def test_killing_the_controller_makes_the_nodes_fault_to_zero_torque(bridge, protocol, mode, fault_code,
-                                                                     emcy_code):
-    """Lockstep: the idle watchdog (wall time, no SYNC or command); realtime: the command watchdog."""
-    rig = load_rig()
+def test_killing_the_controller_makes_the_nodes_fault_to_zero_torque(bridge, protocol, tmp_path, mode,
+                                                                     fault_code, emcy_code):
+    """Lockstep: the idle watchdog (wall time, no SYNC or command); realtime: the command watchdog.
+    Realtime runs at 200 Hz here: at 1 kHz the websocket bridge's round trip on this VM often
+    exceeds the feedback deadline (0.7 ms), and the run stops on stale feedback before it starts."""
+    rig_args = [] if mode == "lockstep" else ["--rig", str(slow_rig(tmp_path))]
+    rig = load_rig(*rig_args[1:])
     bound = rig.firmware.idle_watchdog if mode == "lockstep" else rig.firmware.watchdog
     listener = Listener(bridge.spec, protocol)
-    sim = start_sim(bridge.spec, mode)
+    sim = start_sim(bridge.spec, mode, rig_args)
     controller = spawn("mus_hil.cli", "run", "--bus", bridge.spec, "--mode", mode, "--duration", "60",
-                       "--runs-dir", "none")
+                       "--runs-dir", "none", *rig_args)
     try:
-        listener.wait_for(tracking, 60)
+        listener.wait_for(tracking, 60, alive=controller)
         controller.kill()
         killed = time.monotonic()
         emcys = []
