@@ -22,7 +22,7 @@ from mus_hil.recording.log_reader import RunLog
 from mus_hil.rig import default_rig_path
 
 from conftest import REPO
-from recording_support import mus_hil
+from recording_support import mus_hil, short_rig
 
 CONTROLLER_IDS = {0x000, 0x080, 0x201, 0x202}
 
@@ -87,7 +87,7 @@ def test_demo_log_has_decoded_channels_per_node_and_the_dbc(lockstep_log):
 
 def test_report_numbers_equal_the_live_run(tmp_path, lockstep_log, capsys):
     path, live, _ = lockstep_log
-    result = mus_hil(capsys, "report", str(path), "--json", str(tmp_path / "report.json"), "--plots", str(tmp_path / "plots"),
+    result = mus_hil(capsys, "report", str(path), "--json", str(tmp_path / "report.json"),
                      "--attachments", str(tmp_path / "attached"))
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "report.json").read_text())
@@ -96,7 +96,6 @@ def test_report_numbers_equal_the_live_run(tmp_path, lockstep_log, capsys):
     assert "these numbers equal the ones the live run printed" in result.stdout
     for line in ("RMS position error", "JointState_1", "counter err"):
         assert line in result.stdout
-    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["frame_gaps.png", "torque.png", "tracking.png"]
     assert (tmp_path / "attached" / "mus_joint.dbc").read_text() == default_dbc_path().read_text()
     assert (tmp_path / "attached" / "default.toml").read_text() == default_rig_path().read_text()
     ids = {s["id_hex"]: s for s in report["frames"]["ids"]}
@@ -128,7 +127,8 @@ def test_resim_with_other_gains_reports_the_first_divergence(tmp_path, lockstep_
 
 def test_direct_demo_report_equals_live_json(tmp_path, capsys):
     log, live = tmp_path / "direct.mcap", tmp_path / "live.json"
-    result = mus_hil(capsys, "demo", "--mode", "direct", "--duration", "0.2", "--runs-dir", "none", "--record", str(log),
+    result = mus_hil(capsys, "demo", "--mode", "direct", "--duration", "0.2", "--runs-dir", "none",
+                     "--rig", str(short_rig(tmp_path / "rig")), "--record", str(log),
                  "--json", str(live))
     assert result.returncode == 0, result.stderr
     assert "0 dropped" in result.stdout
@@ -146,7 +146,8 @@ def other_dbc_log(tmp_path_factory):
     other = text.replace("alive counter, +1 per frame mod 16", "alive counter (edited)")
     assert other != text
     (directory / "other.dbc").write_text(other)
-    code = main(["demo", "--mode", "direct", "--duration", "0.1", "--runs-dir", "none", "--dbc",
+    code = main(["demo", "--mode", "direct", "--duration", "0.1", "--runs-dir", "none",
+                 "--rig", str(short_rig(directory / "rig")), "--dbc",
                  str(directory / "other.dbc"), "--record", str(directory / "other.mcap")])
     assert code == 0
     return directory / "other.mcap"

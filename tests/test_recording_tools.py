@@ -27,13 +27,14 @@ from mus_hil.recording.replay_source import stream
 from mus_hil.rig import load_rig
 
 from conftest import REPO
-from recording_support import mus_hil
+from recording_support import mus_hil, short_rig
 
 
 @pytest.fixture(scope="module")
 def demo_log(tmp_path_factory):
     directory = tmp_path_factory.mktemp("demo")
     code = main(["demo", "--mode", "direct", "--duration", "0.2", "--runs-dir", "none",
+                 "--rig", str(short_rig(directory / "rig")),
                  "--record", str(directory / "demo.mcap"), "--json", str(directory / "live.json")])
     assert code == 0
     return directory / "demo.mcap"
@@ -223,6 +224,13 @@ def test_replay_speed_and_loop():
     assert sent[200] - sent[0] == pytest.approx(2 * 0.1 / 4)
 
 
+def test_report_plots(tmp_path, capsys, demo_log):
+    result = mus_hil(capsys, "report", str(demo_log), "--plots", str(tmp_path / "plots"))
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["frame_gaps.png", "torque.png", "tracking.png"]
+    assert all(p.stat().st_size > 10_000 for p in (tmp_path / "plots").iterdir())
+
+
 # ---- export / import ---------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".csv"])
 def test_export_import_round_trip(tmp_path, demo_log, suffix, capsys):
@@ -244,7 +252,8 @@ def test_export_import_round_trip(tmp_path, demo_log, suffix, capsys):
 def test_imported_log_reports_rms_from_the_frames(tmp_path, demo_log, capsys):
     out = tmp_path / "demo.blf"
     assert mus_hil(capsys, "export", str(demo_log), str(out)).returncode == 0
-    assert mus_hil(capsys, "import", str(out), str(tmp_path / "back.mcap")).returncode == 0
+    rig = demo_log.parent / "rig" / "short.toml"        # the rig the run was made with
+    assert mus_hil(capsys, "import", str(out), str(tmp_path / "back.mcap"), "--rig", str(rig)).returncode == 0
     assert mus_hil(capsys, "report", str(demo_log), "--json", str(tmp_path / "a.json")).returncode == 0
     assert mus_hil(capsys, "report", str(tmp_path / "back.mcap"), "--json", str(tmp_path / "b.json")).returncode == 0
     live, frames = (json.loads((tmp_path / n).read_text()) for n in ("a.json", "b.json"))
