@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
             RunRecording.start(args, rig, protocol, recorded_by="demo", bus=args.bus) as recording:
         result = run_simulated(rig, protocol, options, session_hook=hook,
                                observer=recording.observer, tap=recording.tap)
-        recording.finish(result)
+        recording.finish(result, context)
     print(format_table(result, args.controller))
     data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
                        period=rig.cycle_period)

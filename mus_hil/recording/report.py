@@ -62,6 +62,9 @@ class LogReport:
 
     def as_dict(self) -> dict:
         run = self.run_dict() or {}
+        for key in ("process_setup", "run_dir"):     # not the run's numbers, but in its --json
+            if self.live and key in self.live:
+                run[key] = self.live[key]
         log = self.log
         return {
             **run,

@@ -93,11 +93,18 @@ class RunRecording:
     def tap(self):
         return self.recorder
 
-    def finish(self, result) -> None:
-        """Close the log with the run's result and say what was recorded."""
+    def finish(self, result, context=None) -> None:
+        """Close the log with the run's result (and the CLI's process set-up and run directory,
+        which its --json also reports) and say what was recorded."""
         if self.recorder is None or self.stats is not None:
             return
-        self.stats = self.recorder.close(result_metadata(result) if result is not None else None)
+        metadata = result_metadata(result) if result is not None else None
+        if metadata is not None and context is not None:
+            if getattr(context, "setup", None) is not None:
+                metadata["process_setup"] = context.setup.as_dict()
+            if getattr(context, "run_dir", None) is not None:
+                metadata["run_dir"] = str(context.run_dir)
+        self.stats = self.recorder.close(metadata)
         print(self.stats.summary())
         if self.stats.dropped or self.stats.error:
             print(f"warning: the log is incomplete: {self.stats.dropped} items dropped"
