@@ -32,7 +32,7 @@ from mus_hil.metrics import TrackingMetrics
 from mus_hil.node_checks import node_problems, state_name
 from mus_hil.ports import Port
 from mus_hil.protocol import (
-    CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, NmtCommand, NmtState, Protocol,
+    CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, Nmt, NmtCommand, NmtState, Protocol,
     StatusBit)
 from mus_hil.realtime_setup import gc_paused
 from mus_hil.rig import RigConfig
@@ -451,7 +451,7 @@ class ControllerSession:
             self.counters[exc.kind] += 1
             return None
         node_id = getattr(message, "node_id", None)
-        if node_id is not None and node_id not in self._index:
+        if node_id is not None and node_id not in self._index and not isinstance(message, Nmt):
             self.counters["unexpected_node"] += 1
             return None
         if isinstance(message, JointState):

@@ -20,12 +20,16 @@ class StatusLine(SessionObserver):
         self.stream = stream
         self.interval = interval
         self.clock = clock or session.wall
-        self._next = self.clock() + interval
-        self._last = self.clock()
+        self._next: float | None = None       # the first cycle starts the first window
+        self._last = 0.0
         self._shown = False
 
     def on_cycle(self, record: CycleRecord) -> None:
         now = self.clock()
+        if self._next is None:
+            self._next, self._last = now + self.interval, now
+            self.session.timing.take_window()
+            return
         if now < self._next:
             return
         self._next = now + self.interval
