@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 
@@ -9,7 +10,9 @@ import pytest
 
 from firmware_sim.arm import ArmSimulator
 from firmware_sim.module import JointModule
-from mus_hil.protocol import CommandMode, NmtState, Protocol, StatusBit
+from mus_hil.protocol import (
+    CommandMode, Emcy, Heartbeat, JointCommand, JointState, JointStatus, Nmt, NmtState, Protocol, StatusBit, Sync)
+from mus_hil.protocol.construct import fast_constructor
 from mus_hil.rig import load_rig
 
 
@@ -41,3 +44,36 @@ def test_applied_torque_is_the_clamped_command(torque):
     assert module.status_bits() == StatusBit.TORQUE_ENABLED
     module.faults = 1
     assert module.applied_torque() == 0.0 and module.status_bits() == StatusBit.BRAKE | StatusBit.FAULT
+
+
+MESSAGE_VALUES = [
+    (JointState, (1, 0.25, -1.5, 0.125, 3, 1)),
+    (JointCommand, (2, -0.3, 1, 7)),
+    (Sync, (17,)),
+    (Nmt, (1, 0)),
+    (Heartbeat, (2, 5)),
+    (Emcy, (1, 0x8250, 0x11, 1, 25)),
+    (JointStatus, (2, 1.5, 35.0, 24.0, 3, 1)),
+]
+
+
+@pytest.mark.parametrize("cls, values", MESSAGE_VALUES, ids=lambda x: getattr(x, "__name__", ""))
+def test_fast_constructor_builds_what_the_class_builds(cls, values):
+    built = fast_constructor(cls)(*values)
+    expected = cls(*values)
+    assert type(built) is cls and built == expected and hash(built) == hash(expected)
+    assert repr(built) == repr(expected)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(built, dataclasses.fields(cls)[0].name, 9)
+
+
+def test_fast_constructor_leaves_classes_with_post_init_alone():
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Checked:
+        x: int
+
+        def __post_init__(self):
+            if self.x < 0:
+                raise ValueError("negative")
+
+    assert fast_constructor(Checked) is Checked

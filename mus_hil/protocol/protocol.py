@@ -14,6 +14,7 @@ from cantools.database import Database, Message
 from mus_hil.errors import CrcError, DlcError, ProtocolError, UnknownFrameError
 from mus_hil.protocol import definition as d
 from mus_hil.protocol.codec import FrameCodec, compile_codec
+from mus_hil.protocol.construct import fast_constructor
 from mus_hil.protocol.crc import command_crc_function
 from mus_hil.protocol.messages import (
     Decoded, Emcy, Frame, Heartbeat, JointCommand, JointState, JointStatus, Nmt, NmtCommand, Sync)
@@ -197,13 +198,16 @@ def _typed_decoder(kind: str, node_id: int | None, codec: FrameCodec) -> Callabl
         raise DlcError(f"{name}: {len(data)} data bytes, expected {length}")
 
     if kind == "JointState":
+        make_state = _BUILD[JointState]
+
         def joint_state(data: bytes) -> JointState:
             if len(data) != length:
                 check_length(data)
-            return JointState(node_id, *decode(data))
+            return make_state(node_id, *decode(data))
         return joint_state
     if kind == "JointCommand":
         crc = command_crc_function(codec.frame_id)
+        make_command = _BUILD[JointCommand]
 
         def joint_command(data: bytes) -> JointCommand:
             if len(data) != length:
@@ -211,11 +215,11 @@ def _typed_decoder(kind: str, node_id: int | None, codec: FrameCodec) -> Callabl
             torque, mode, counter, received_crc = decode(data)
             if received_crc != crc(data[:3]):
                 raise CrcError(f"{name}: CRC mismatch")
-            return JointCommand(node_id, torque, mode, counter)
+            return make_command(node_id, torque, mode, counter)
         return joint_command
-    factory = {"SYNC": Sync, "NMT": Nmt}.get(kind)
+    factory = {"SYNC": _BUILD[Sync], "NMT": _BUILD[Nmt]}.get(kind)
     if factory is None:
-        factory = {"Heartbeat": Heartbeat, "EMCY": Emcy, "JointStatus": JointStatus}[kind]
+        factory = {"Heartbeat": _BUILD[Heartbeat], "EMCY": _BUILD[Emcy], "JointStatus": _BUILD[JointStatus]}[kind]
 
         def per_node(data: bytes):
             if len(data) != length:
@@ -228,3 +232,6 @@ def _typed_decoder(kind: str, node_id: int | None, codec: FrameCodec) -> Callabl
             check_length(data)
         return factory(*decode(data))
     return broadcast
+
+
+_BUILD = {cls: fast_constructor(cls) for cls in (JointState, JointCommand, Sync, Nmt, Heartbeat, Emcy, JointStatus)}
