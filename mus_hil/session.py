@@ -34,10 +34,13 @@ from mus_hil.ports import Port
 from mus_hil.protocol import (
     CommandMode, Emcy, Frame, Heartbeat, JointState, JointStatus, Nmt, NmtCommand, NmtState, Protocol,
     StatusBit)
+from mus_hil.protocol.construct import fast_constructor
 from mus_hil.realtime_setup import gc_paused
 from mus_hil.rig import RigConfig
 from mus_hil.timing import NAN, CycleTiming, TimingStats
 from mus_hil.trajectory import Reference, RunReference, SineTrajectory
+
+_MEASUREMENT = fast_constructor(Measurement)     # built every cycle (see protocol/construct.py)
 
 
 @dataclass
@@ -395,7 +398,7 @@ class ControllerSession:
         self._consecutive_misses = 0
         self._recent_misses.append(False)
         timing.feedback = self._feedback_time
-        measurement = Measurement(tuple([s.position for s in states]), tuple([s.velocity for s in states]),
+        measurement = _MEASUREMENT(tuple([s.position for s in states]), tuple([s.velocity for s in states]),
                                   tuple([s.joint_torque for s in states]))
         self._last_measurement = measurement
         return measurement

@@ -12,6 +12,7 @@ from firmware_sim.arm import ArmSimulator
 from firmware_sim.module import JointModule
 from mus_hil.protocol import (
     CommandMode, Emcy, Heartbeat, JointCommand, JointState, JointStatus, Nmt, NmtState, Protocol, StatusBit, Sync)
+from mus_hil.control.base import Measurement
 from mus_hil.protocol.construct import fast_constructor
 from mus_hil.rig import load_rig
 
@@ -54,6 +55,7 @@ MESSAGE_VALUES = [
     (Heartbeat, (2, 5)),
     (Emcy, (1, 0x8250, 0x11, 1, 25)),
     (JointStatus, (2, 1.5, 35.0, 24.0, 3, 1)),
+    (Measurement, ((0.1, -0.2), (0.0, 1.5), (3.3, 0.6))),
 ]
 
 
@@ -65,6 +67,7 @@ def test_fast_constructor_builds_what_the_class_builds(cls, values):
     assert repr(built) == repr(expected)
     with pytest.raises(dataclasses.FrozenInstanceError):
         setattr(built, dataclasses.fields(cls)[0].name, 9)
+    assert dataclasses.replace(built) == expected
 
 
 def test_fast_constructor_leaves_classes_with_post_init_alone():
