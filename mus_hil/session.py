@@ -76,6 +76,15 @@ class RunResult:
     timing: dict[str, object] = field(default_factory=dict)
 
 
+# Lockstep: once one node has answered a SYNC, how long the others' answers may take before they
+# count as lost. The nodes answer within microseconds of each other; 20 ms is a stall of the
+# simulator between two sends on this loaded 2-core VM -- assumption.
+LOST_ANSWER_S = 0.02
+# A receive that returns this much later than asked means this process was stalled -- assumption
+# (scheduling noise here is well below 1 ms, stalls under load are tens of ms).
+STALL_S = 0.01
+
+
 class ControllerSession:
     def __init__(self, port: Port, protocol: Protocol, rig: RigConfig, law: ControlLaw, *,
                  mode: str = "lockstep", duration: float = 10.0,
@@ -120,6 +129,7 @@ class ControllerSession:
         self._states = self._feedback.states     # this cycle's accepted JointStates (None: not yet)
         self._recent_misses: deque[bool] = deque(maxlen=2 * rig.safety.deadline_miss_limit)
         self._consecutive_misses = 0
+        self._stalled = False                   # this cycle's receive was stalled (not the nodes' fault)
         self._left_operational: dict[int, int] = {}     # node -> the non-OPERATIONAL state it reported
         self._feedback_time = NAN
         self._last_measurement: Measurement | None = None
@@ -360,9 +370,21 @@ class ControllerSession:
         gate = self._feedback
         gate.begin(self._sync_counter)
         synchronous = getattr(self.port, "synchronous", False)
+        straggler = self.mode == "lockstep" and len(self.node_ids) > 1
+        self._stalled = False
         while gate.pending:
-            remaining = deadline - self.wall()
-            frame = self.port.recv(remaining if remaining > 0 else 0.0)
+            asked_at = self.wall()
+            remaining = deadline - asked_at
+            wait = remaining if remaining > 0 else 0.0
+            frame = self.port.recv(wait)
+            overslept = self.wall() - asked_at - wait
+            if overslept > STALL_S:
+                # This process was not running (the VM, or the CPU it shares with the simulator):
+                # the nodes' answers may not have been produced yet, so neither the deadline nor
+                # the silence of the nodes counts the stall. Lockstep: nothing moves meanwhile.
+                self._stalled = True
+                if self.mode == "lockstep":
+                    deadline += overslept
             if frame is None:
                 if synchronous or remaining <= 0:
                     return False
@@ -378,6 +400,12 @@ class ControllerSession:
                 refused = gate.offer(state)
                 if refused:
                     self.counters[refused] += 1
+                elif straggler:
+                    # Lockstep: one node answered, so the SYNC got through; the nodes answer it
+                    # together, so a missing answer is lost: wait LOST_ANSWER_S, not the whole
+                    # timeout that covers a stall of the simulator (or a lost SYNC).
+                    straggler = False
+                    deadline = min(deadline, self.wall() + LOST_ANSWER_S)
         self._feedback_time = self.wall()
         return True
 
@@ -502,6 +530,8 @@ class ControllerSession:
             self.counters["bad_heartbeat"] += 1
 
     def _check_heartbeats(self) -> None:
+        if self._stalled:          # judged again next cycle, once the nodes had time to answer
+            return
         now = self.wall()
         limit = self.rig.safety.heartbeat_timeout
         lost = [n for n in self.node_ids if now - self._last_heard.get(n, now) > limit]
