@@ -13,6 +13,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
+from mus_hil.control.base import ControlOutput, Measurement
 from mus_hil.errors import LogFileError
 from mus_hil.protocol import CommandMode, Frame, JointState, NmtCommand, Protocol
 from mus_hil.recording import raw_frame
@@ -24,6 +25,8 @@ from mus_hil.recording.log_reader import RunLog
 from mus_hil.recording.raw_frame import RawFrame
 from mus_hil.recording.recorder import Recorder
 from mus_hil.recording.run_info import RunInfo
+from mus_hil.session import CycleRecord
+from mus_hil.trajectory import Reference
 
 from conftest import cli
 
@@ -144,13 +147,27 @@ def test_full_queue_counts_drops_and_logs_them(tmp_path, protocol):
     assert any(kind == "recorder_drop" and str(stats.dropped) in message for _, kind, message in log.events())
 
 
-def test_lossless_recorder_waits_instead_of_dropping(tmp_path, protocol):
-    recorder = Recorder.open(tmp_path / "lossless.mcap", protocol.source.text, queue_size=4, lossless=True)
-    frames = cycle_frames(protocol, 8)
+def test_lossless_recorder_waits_between_cycles_instead_of_dropping(tmp_path, protocol):
+    recorder = Recorder.open(tmp_path / "lossless.mcap", protocol.source.text, queue_size=32, lossless=True)
+    gate = threading.Event()
+    ship = recorder._ship
+
+    def slow_ship(batch):             # the first batch waits: the queue fills up
+        gate.wait(0.1)
+        ship(batch)
+
+    recorder._ship = slow_ship
+    frames = cycle_frames(protocol, 30)
+    record = CycleRecord(0, 0.0, True, Measurement((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)),
+                         Reference((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)), ControlOutput((0.1, 0.2), {"u1": [0.1, 0.2]}),
+                         (0.1, 0.2))
     for t, frame, direction in frames:
-        recorder.on_frame(frame, direction, t / 1e9)
+        recorder.on_frame(frame, direction, t / 1e9)      # frames never wait...
+        if frame.arbitration_id == 0x202:
+            recorder.on_cycle(record)                     # ...the end of a cycle may
     stats = recorder.close()
-    assert (stats.frames, stats.dropped) == (len(frames), 0) and stats.waits > 0
+    assert (stats.frames, stats.cycles, stats.dropped) == (len(frames), 30, 0)
+    assert stats.waits > 0
 
 
 def test_writer_process_failure_is_reported_not_raised(tmp_path, protocol):

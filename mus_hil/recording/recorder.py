@@ -5,10 +5,13 @@ every `ship_interval`, drains the queue and hands the batch to the log-writer pr
 (`log_process`), which does the decoding, JSON and MCAP work on its own interpreter and flushes
 a complete chunk every `flush_interval`, so a killed run loses at most that much.
 
-Full queue: in wall-clock time (`lossless=False`: realtime runs, passive recording) the item is
-dropped and counted, never waited for; drops are logged as events and in the end record. In
-simulated time (`lossless=True`: lockstep and direct runs, where waiting only slows the run
-down) the producer waits for room, up to LOSSLESS_WAIT per item, and counts the waits.
+A full queue drops the item and counts it; drops are logged as events and in the end record.
+Frames are never waited for: they are put from inside the cycle, where the session's feedback
+deadline runs. In simulated time (`lossless=True`: lockstep and direct runs, where waiting only
+slows the run down) the end of each cycle (on_cycle: commands sent, next SYNC not yet) waits
+while the queue is above its high-water mark until the shipper has drained it to half, at most
+LOSSLESS_WAIT, and counts the waits; so those runs do not drop. In wall-clock time (realtime
+runs, passive recording) nothing ever waits.
 """
 
 from __future__ import annotations
@@ -35,9 +38,9 @@ from mus_hil.recording.raw_frame import RawFrame
 DEFAULT_QUEUE_SIZE = 65536
 DEFAULT_FLUSH_INTERVAL = 1.0      # s: the most a SIGKILL can lose -- assumption
 SHIP_INTERVAL = 0.02              # s: the shipper wakes 50 times a second, not once per frame
-MAX_BATCH = 4096                  # items per message to the writer: a backlog moves in steps of ~0.15 s
-# s: a lossless producer gives up on an item (and counts a drop) after this; well under the
-# simulated firmware's 1 s idle watchdog, which a longer stall of the loop would trip.
+MAX_BATCH = 1024                  # items per message to the writer: each pickle holds the GIL < ~1 ms
+# s: the longest a lossless run waits between two cycles; well under the simulated firmware's
+# 1 s idle watchdog, which a longer stall of the loop would trip.
 LOSSLESS_WAIT = 0.25
 _STOP = object()
 
@@ -78,6 +81,9 @@ class Recorder:
         self.stats = RecordingStats(path=path)
         self.accepted = 0                 # items queued (each will be written unless the writer fails)
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        # Room above the high-water mark for the frames of several cycles (~11 items each).
+        self._high_water = queue_size - min(4096, max(1, queue_size // 4))
+        self._low_water = queue_size // 2
         self._last_time: float | None = None
         self._schema_sent = False
         self._shipped_drops = 0
@@ -114,21 +120,23 @@ class Recorder:
         recorder._thread.start()
         return recorder
 
-    # ---- producer side: the control thread; cheap, and never waits in wall-clock time ----
+    # ---- producer side: the control thread; cheap, and never waits inside a cycle ----
     def _put(self, item) -> None:
         try:
             self._queue.put_nowait(item)
         except queue.Full:
-            if not self.lossless:
-                self.stats.dropped += 1
-                return
-            self.stats.waits += 1
-            try:
-                self._queue.put(item, timeout=LOSSLESS_WAIT)
-            except queue.Full:
-                self.stats.dropped += 1
-                return
+            self.stats.dropped += 1
+            return
         self.accepted += 1
+
+    def _let_the_writer_catch_up(self) -> None:
+        """Lossless mode, between cycles: wait for the shipper to drain a nearly full queue."""
+        if self._queue.qsize() <= self._high_water:
+            return
+        self.stats.waits += 1
+        deadline = time.monotonic() + LOSSLESS_WAIT
+        while self._queue.qsize() > self._low_water and time.monotonic() < deadline:
+            time.sleep(0.002)
 
     def on_frame(self, frame: Frame, direction: str, timestamp: float) -> None:
         """FrameTap hook (TappedPort)."""
@@ -145,6 +153,8 @@ class Recorder:
         Mutable internals (critic weights) are copied now; the rest is built on the shipper."""
         stamp = self._last_time if self._last_time is not None else self.clock()
         self._put((CYCLE, stamp, record, snapshot(record.output.internals)))
+        if self.lossless:
+            self._let_the_writer_catch_up()
 
     def on_event(self, kind: str, message: str) -> None:
         stamp = self._last_time if self._last_time is not None else self.clock()

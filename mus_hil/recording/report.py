@@ -80,12 +80,14 @@ class LogReport:
 
 
 def _metrics_from_internals(log: RunLog, n_joints: int | None) -> tuple[TrackingMetrics | None, int]:
+    """Metrics over the logged cycles; the cycle count is the last cycle's number + 1, since a
+    cycle whose feedback was missed (held, counted by the session) has no internals record."""
     metrics = None
     cycles = 0
     for cycle in log.cycles():
         if metrics is None:
             metrics = TrackingMetrics(n_joints or len(cycle.torque))
-        cycles += 1
+        cycles = max(cycles, cycle.cycle + 1)
         if cycle.tracking:
             metrics.add(cycle.error, cycle.torque)
     return metrics, cycles
