@@ -14,7 +14,7 @@ from mus_hil.errors import EXIT_FAILED, BusError, ConfigError, MusHilError
 from mus_hil.fault_injection import injected_counts
 from mus_hil.protocol import Protocol
 from mus_hil.rig import load_rig
-from mus_hil.transport import BusPort, open_bus, parse_bus_spec
+from mus_hil.transport import BusPort, open_bus, parse_bus_spec, shutdown_quietly
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,7 +58,7 @@ def serve(args: argparse.Namespace) -> int:
     try:
         runner.run()
     finally:
-        bus.shutdown()
+        shutdown_quietly(bus)
     if isinstance(runner.error, BusError):
         print(f"firmware-sim: bus error: {runner.error}", file=sys.stderr)
         return EXIT_FAILED

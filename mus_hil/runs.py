@@ -13,7 +13,7 @@ from mus_hil.ports import DirectLink, Port, TappedPort
 from mus_hil.protocol import Protocol
 from mus_hil.rig import RigConfig
 from mus_hil.session import ControllerSession, RunResult, SessionObserver
-from mus_hil.transport import FAULT_OPTIONS, BusPort, open_bus, parse_bus_spec
+from mus_hil.transport import FAULT_OPTIONS, BusPort, open_bus, parse_bus_spec, shutdown_quietly
 
 
 @dataclass
@@ -77,9 +77,9 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
                                           and rig.realtime.sync != "periodic"):
             stack.enter_context(one_cpu())     # first in, last out: the simulator thread inherits it
         sim_bus = open_bus(spec.without_faults())     # faults once per frame: on the controller's side
-        stack.callback(sim_bus.shutdown)
+        stack.callback(shutdown_quietly, sim_bus)
         ctrl_bus = _open_controller_bus(spec, rig, options.mode)
-        stack.callback(ctrl_bus.shutdown)
+        stack.callback(shutdown_quietly, ctrl_bus)
         runner = SimRunner(BusPort(sim_bus), arm)
         thread = start_in_thread(runner)
         stack.callback(thread.join, 5.0)
@@ -127,7 +127,7 @@ def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         result.counters.update(injected_counts(bus))
         return result
     finally:
-        bus.shutdown()
+        shutdown_quietly(bus)
 
 
 def _direct_faults(bus: str | None) -> FaultSettings | None:

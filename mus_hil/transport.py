@@ -177,3 +177,17 @@ class BusPort:
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def shutdown_quietly(bus: can.BusABC) -> str | None:
+    """Shut a bus down even when its connection is already gone (e.g. the bridge died: the
+    remote backend's close raises); returns what went wrong, if anything. Used on the way out,
+    where a second error must not hide the first or the run's result."""
+    try:
+        bus.shutdown()
+        return None
+    except Exception as exc:  # any backend, any failure: the bus is being abandoned anyway
+        for layer in (bus, getattr(bus, "bus", None)):
+            if isinstance(layer, can.BusABC) and not layer._is_shutdown:
+                can.BusABC.shutdown(layer)      # the base class's part: periodic tasks, the flag
+        return _first_line(exc)

@@ -428,3 +428,78 @@ def test_garbage_frames_are_counted_and_never_crash_the_run(rig, protocol):
     assert arm.counters["bad_dlc"] > 0 and arm.counters["unknown_id"] > 0
     # (bad frames on a node's own command id are the node's business: too many in a row fault it,
     # test_faults_node.py)
+
+
+# ---- divergence, stalls, the log of a safe stop ------------------------------------------------
+
+def test_diverging_controller_is_stopped_by_the_tracking_bound(rig, protocol):
+    class FrozenAfter:
+        """A law that stops reacting: its torque freezes, the reference moves on."""
+        name = "frozen"
+
+        def __init__(self):
+            self.inner, self.calls, self.held = make_controller("pd", rig), 0, None
+
+        def step(self, t, measurement, reference):
+            self.calls += 1
+            if self.held is None or self.calls < 600:
+                self.held = self.inner.step(t, measurement, reference)
+            return self.held
+
+    session, port, _ = direct_session(rig, protocol, law=FrozenAfter(), duration=3.0)
+    result = session.run()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason.startswith("tracking error ") and result.reason.endswith("controller diverging")
+    assert_safe_stop_sequence(port)
+
+
+def test_a_stall_of_the_controller_is_not_taken_for_lost_nodes(rig, protocol):
+    """The controller's own process stalls 0.5 s (longer than the heartbeat timeout) inside a
+    receive that then finds nothing (say the nodes had not run either, and the answers come a
+    cycle late): that silence is not the nodes'. The cycle is a miss, the run goes on."""
+    clock = {"now": 0.0, "stalled": False}
+
+    class Stalling:
+        synchronous = True
+
+        def __init__(self, inner):
+            self.inner = inner
+
+        def send(self, frame):
+            self.inner.send(frame)
+
+        def recv(self, timeout):
+            if arm.cycles == 300 and not clock["stalled"]:
+                clock["stalled"] = True
+                clock["now"] += 0.5
+                while self.inner.recv(0) is not None:     # this cycle's answers: not seen
+                    pass
+                return None
+            return self.inner.recv(timeout)
+
+    arm = ArmSimulator(rig, protocol)
+    link = Stalling(DirectLink(arm, clock=lambda: arm.sim_time))
+    session = ControllerSession(link, protocol, rig, make_controller("pd", rig), duration=DURATION,
+                                wall_clock=lambda: clock["now"])
+    result = session.run()
+    assert clock["stalled"] and result.completed, result.reason
+    assert result.counters["feedback_misses"] == 1
+
+
+def test_a_safe_stop_leaves_a_complete_log_with_its_reason(tmp_path, capsys):
+    """Nothing recorded is lost: the run stops on a node's EMCY, the log is complete and says why."""
+    import json
+    from mus_hil.cli import main
+    text = default_rig_path().read_text()
+    head, _, tail = text.rpartition("position_rad = [-2.5, 2.5]")
+    rig_path = tmp_path / "tight.toml"
+    rig_path.write_text(head + "position_rad = [-0.02, 2.5]" + tail)
+    (tmp_path / "mus_2dof.urdf").write_text(default_rig_path().with_name("mus_2dof.urdf").read_text())
+    log = tmp_path / "stop.mcap"
+    code = main(["demo", "--rig", str(rig_path), "--mode", "direct", "--duration", "3", "--record", str(log),
+                 "--runs-dir", "none"])
+    assert code == EXIT_SAFE_STOP and "safe stop (exit 3): node 2 EMCY 0x8612" in capsys.readouterr().err
+    assert main(["report", str(log), "--json", str(tmp_path / "report.json")]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["log"]["complete"] and report["log"]["recording"]["dropped"] == 0
+    assert report["reason"].startswith("node 2 EMCY 0x8612") and report["exit_code"] == EXIT_SAFE_STOP

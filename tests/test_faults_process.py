@@ -182,3 +182,35 @@ def test_killing_the_controller_makes_the_nodes_fault_to_zero_torque(bridge, pro
     name = "IDLE_WATCHDOG" if mode == "lockstep" else "COMMAND_WATCHDOG"
     assert f"node 1 EMCY 0x{emcy_code:04X} {name}" in out and "torque zero, brake on, latched" in out
     assert at - killed < CEILING_S
+
+
+def test_losing_the_bus_is_a_safe_stop_on_both_sides():
+    """The bridge dies mid-run: the controller stops safely (exit 3, one message) and the simulator
+    reports the bus error; neither prints a traceback while closing the dead connection."""
+    own = Bridge()
+    sim = controller = None
+    try:
+        sim = start_sim(own.spec, "lockstep", [])
+        controller = spawn("mus_hil.cli", "run", "--bus", own.spec, "--duration", "60", "--runs-dir", "none")
+        listener = Listener(own.spec, load_protocol())
+        try:
+            listener.wait_for(tracking, 60, alive=controller)
+        finally:
+            listener.close()
+        own.process.kill()
+        out, err = controller.communicate(timeout=CEILING_S)
+        sim_out, sim_err = sim.communicate(timeout=CEILING_S)
+    finally:
+        for process in (controller, sim):
+            if process is not None:
+                finish(process)
+        own.close()
+    assert controller.returncode == EXIT_SAFE_STOP, err
+    assert "STOPPED: bus error: " in out        # connection lost, or reset by peer: timing decides
+    assert err.strip().splitlines()[-1].startswith("mus-hil run: safe stop (exit 3): bus error")
+    assert sim.returncode == 1 and sim_err.strip().startswith("firmware-sim: bus error: ")
+    assert "Traceback" not in err + sim_err and "not properly shut down" not in err + sim_err
+
+
+def load_protocol() -> Protocol:
+    return Protocol.load(None, load_rig().node_ids)

@@ -10,7 +10,7 @@ from mus_hil.can_link import socketcan_link_status
 from mus_hil.cli.options import add_rig_options, load_rig_and_protocol, positive_float
 from mus_hil.errors import EXIT_FAILED
 from mus_hil.rig_check import check_rig
-from mus_hil.transport import BusPort, open_bus, parse_bus_spec, reported_bus_state
+from mus_hil.transport import BusPort, open_bus, parse_bus_spec, reported_bus_state, shutdown_quietly
 
 
 def register(subparsers) -> None:
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
                            may_sync=spec.is_virtual or args.sync, clock=time.monotonic)
         state = reported_bus_state(bus)
     finally:
-        bus.shutdown()
+        shutdown_quietly(bus)
     seen = result.observation
     print(f"rig {rig.name}: nodes {', '.join(map(str, rig.node_ids))} expected on {spec.text} "
           f"({'virtual' if spec.is_virtual else 'real'} bus); {result.note}")

@@ -10,7 +10,7 @@ from pathlib import Path
 from mus_hil.cli.options import add_rig_options, load_rig_and_protocol, positive_float
 from mus_hil.errors import EXIT_SAFE_STOP, EXIT_USAGE
 from mus_hil.recording.run_recording import add_compression_option
-from mus_hil.transport import open_bus, parse_bus_spec
+from mus_hil.transport import open_bus, parse_bus_spec, shutdown_quietly
 
 
 def register(subparsers) -> None:
@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-        bus.shutdown()
+        shutdown_quietly(bus)
     print(f"{stats.summary()} ({reason})")
     if stats.error:
         return EXIT_USAGE

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from mus_hil.recording.log_sources import log_protocol  # noqa: PLC0415
     from mus_hil.recording.replay import Selection, check_actuation, replay, selected  # noqa: PLC0415
     from mus_hil.recording.replay_source import stream  # noqa: PLC0415
-    from mus_hil.transport import open_bus, parse_bus_spec  # noqa: PLC0415
+    from mus_hil.transport import open_bus, parse_bus_spec, shutdown_quietly  # noqa: PLC0415
 
     log = RunLog(args.file)
     protocol, dbc_check = log_protocol(log, args.dbc)
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-        bus.shutdown()
+        shutdown_quietly(bus)
     summary = stats.summary()
     print(f"sent {stats.sent} frames in {stats.wall_s:.3f} s ({stats.loops} pass{'es' if stats.loops != 1 else ''}"
           f"{', stopped' if stats.stopped else ''}); lateness mean {summary['lateness_mean_us']:.0f} us, "
