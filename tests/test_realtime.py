@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import pytest
 
+from mus_hil.cli.report_table import verdict
 from mus_hil.cycle_clock import DriftFreeTimer, SyncCounter
 from mus_hil.errors import EXIT_FAILED, EXIT_SAFE_STOP
 from mus_hil.protocol import CommandMode, Nmt, NmtCommand, Protocol
@@ -109,6 +110,7 @@ def test_misses_beyond_the_tolerance_fail_a_completed_run(protocol):
     result = session.run()
     assert result.completed and result.exit_code == EXIT_FAILED
     assert "exceed the tolerance" in result.reason
+    assert verdict(result).startswith("TIMING: deadline misses in 1.00% of cycles exceed the tolerance 0.50%")
 
 
 def test_lockstep_holds_a_cycle_whose_feedback_is_lost(rig, protocol):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mus_hil.errors import EXIT_FAILED
 from mus_hil.session import RunResult
 
 # A run "tracks" when every joint's RMS error stays below this bound: about 2.5x the paper's worst
@@ -27,6 +28,8 @@ def result_dict(result: RunResult, *, controller: str, mode: str, duration: floa
 def verdict(result: RunResult) -> str:
     if not result.completed:
         return f"STOPPED: {result.reason}"
+    if result.exit_code == EXIT_FAILED:          # completed, but realtime deadline misses over tolerance
+        return f"TIMING: {result.reason}"
     worst = max(result.metrics.rms_error())
     if worst <= TRACKING_BOUND_RAD:
         return f"OK: every joint tracks within {TRACKING_BOUND_RAD:g} rad RMS (worst {worst:.3g} rad)"
