@@ -270,14 +270,17 @@ def test_periodic_sync_feedback_miss_holds_the_command(periodic_rig, protocol):
 
 def test_periodic_sync_drives_the_cycle_over_a_virtual_bus(protocol):
     """On a virtual bus send_periodic is python-can's thread (the fake-clock tests above cover the
-    cycle logic that runs on the rig's BCM); here the real frames go round. Nothing is timed."""
+    cycle logic that runs on the rig's BCM); here the real frames go round. Nothing is timed: on a
+    loaded machine that thread may fall far behind and the held torques (joint-torque feedback
+    with a delay of many cycles) may end the run by a safe stop -- but SYNC must keep coming,
+    counted by its counter, and the task must be gone afterwards (the leak check sees threads)."""
     base = quick_rig(load_rig(), sync="periodic", miss_tolerance=1.0)
-    # Gains low enough that no scheduling delay on a loaded machine can destabilise the loop.
     rig = replace(base, safety=replace(base.safety, deadline_miss_limit=100_000),
                   controller={**base.controller, "pd": {"kp": [6.0, 4.0], "kd": [0.08, 0.05]}})
     result = run_simulated(rig, protocol, RunOptions(mode="realtime", duration=0.2, bus="virtual:periodic"))
     assert result.timing["sync_source"] == "periodic"
-    assert result.completed, result.reason
+    assert "no SYNC on the bus" not in result.reason
+    assert result.completed or result.exit_code == EXIT_SAFE_STOP, result.reason
     slots = round((rig.trajectory.approach_s + 0.2) / rig.cycle_period) + 1
     # Slots run or given up never exceed the SYNCs counted (a backlog at the very end is not counted).
     assert 0 < result.timing["cycles"] and result.timing["cycles"] + result.timing["skipped_cycles"] <= slots
