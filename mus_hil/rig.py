@@ -208,7 +208,7 @@ def parse_rig(text: str, path: Path | str = "<rig>") -> RigConfig:
     safety = SafetyConfig(
         startup_timeout=sf.number("startup_timeout_s", 5.0, min=0.1, max=600.0),
         heartbeat_timeout=sf.number("heartbeat_timeout_s", 0.35, min=0.01, max=60.0),
-        feedback_timeout=sf.number("feedback_timeout_s", 0.1, min=0.001, max=60.0),
+        feedback_timeout=sf.number("feedback_timeout_s", 0.05, min=0.001, max=60.0),
         deadline_miss_limit=sf.integer("deadline_miss_limit", 50, min=1, max=100_000),
         max_tracking_error=sf.number("max_tracking_error_rad", 0.2, positive=True))
     sf.finish()
