@@ -232,3 +232,32 @@ def test_sigint_closes_a_complete_log(tmp_path):
     assert run_log.recording["dropped"] == 0
     kinds = [kind for _, kind, _ in run_log.events()]
     assert kinds[0] == "start" and kinds[-1] == "stop"
+
+
+def _resim_without(path, drop):
+    """Resimulate a log with the frames picked by `drop(torque command frame indices)` removed."""
+    from mus_hil.recording.resim import resimulate  # noqa: PLC0415
+    from mus_hil.rig import load_rig  # noqa: PLC0415
+    log = RunLog(path)
+    frames = list(log.raw_frames())
+    commands = [i for i, f in enumerate(frames)        # torque commands (not the safe stop's idle ones)
+                if 0x201 <= f.arbitration_id <= 0x202 and f.data[2] & 0xF == 1]
+    removed = set(drop(commands))
+    kept = [f for i, f in enumerate(frames) if i not in removed]
+    rig = load_rig()
+    return resimulate(kept, log.cycles(), rig, Protocol.load(None, rig.node_ids), "pd")
+
+
+def test_resim_log_ending_inside_a_cycle_is_not_a_divergence(lockstep_log):
+    """A log cut between node 1's and node 2's command (SIGKILL) still re-simulates exactly."""
+    path, _, _ = lockstep_log
+    # Killed after node 1's last torque command: node 2's and everything after it (the safe stop) are gone.
+    result = _resim_without(path, lambda commands: range(commands[-1], commands[-1] + 1000))
+    assert result.exact, result.describe()
+    assert any("ends inside its last cycle" in note for note in result.notes)
+
+
+def test_resim_command_missing_mid_log_is_a_divergence(lockstep_log):
+    path, _, _ = lockstep_log
+    result = _resim_without(path, lambda commands: [commands[len(commands) // 2]])
+    assert not result.exact

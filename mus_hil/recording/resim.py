@@ -138,8 +138,12 @@ def resimulate(frames: Iterable[RawFrame], logged_cycles: Iterable[LoggedCycle],
     reference_of: RunReference | None = None
     last_torque: tuple[float, ...] | None = None
     without_commands: list[tuple[int, float]] = []
+    partial: list[Divergence] = []      # commands missing in a cycle: final only if a later cycle exists
     final = -1
     for cycle in bus_cycles(frames, protocol):
+        for divergence in partial:
+            compare.add(divergence)
+        partial = []
         final = cycle.index
         t = cycle.index * period
         measurement = _measurement(cycle, rig)
@@ -147,7 +151,7 @@ def resimulate(frames: Iterable[RawFrame], logged_cycles: Iterable[LoggedCycle],
             # The session missed this cycle's feedback: it holds the last command, the law does not step.
             if cycle.commands and last_torque is not None:
                 result.notes.append(f"cycle {cycle.index}: feedback incomplete, last command held")
-                _compare(cycle, t, last_torque, None, rig, protocol, compare, result)
+                _compare(cycle, t, last_torque, None, rig, protocol, compare, result, partial)
             continue
         if reference_of is None:         # the session builds it from the first cycle's measurement
             reference_of = RunReference(SineTrajectory(rig.trajectory), measurement.position,
@@ -175,7 +179,11 @@ def resimulate(frames: Iterable[RawFrame], logged_cycles: Iterable[LoggedCycle],
                                    "re-simulated torque is not finite (the session would have stopped)"))
             continue
         last_torque = torque
-        _compare(cycle, t, torque, logged, rig, protocol, compare, result)
+        _compare(cycle, t, torque, logged, rig, protocol, compare, result, partial)
+    if partial:
+        nodes = ", ".join(str(d.node_id) for d in partial)
+        result.notes.append(f"cycle {final}: no command logged for node(s) {nodes}: the log ends inside "
+                            "its last cycle")
     for index, t in without_commands:
         if index == final:
             result.notes.append(f"cycle {index}: no commands logged: the run stopped in its last cycle")
@@ -194,12 +202,15 @@ def _measurement(cycle: BusCycle, rig: RigConfig) -> Measurement | None:
 
 
 def _compare(cycle: BusCycle, t: float, torque: tuple[float, ...], logged, rig: RigConfig,
-             protocol: Protocol, compare: _Comparison, result: ResimResult) -> None:
+             protocol: Protocol, compare: _Comparison, result: ResimResult,
+             missing: list[Divergence]) -> None:
+    """Compare one cycle's logged commands with the re-simulated torques. Commands absent from the
+    log go to `missing`: in the log's last cycle they mean the log was cut mid-cycle, not a divergence."""
     for i, node_id in enumerate(rig.node_ids):
         entry = cycle.commands.get(node_id)
         if entry is None:
-            compare.add(Divergence(cycle.index, t, node_id, "missing command", None, torque[i],
-                                   "no JointCommand logged for this node"))
+            missing.append(Divergence(cycle.index, t, node_id, "missing command", None, torque[i],
+                                      "no JointCommand logged for this node"))
             continue
         raw, command = entry
         result.commands += 1
