@@ -189,6 +189,13 @@ class ArmSimulator:
             out += [self.protocol.heartbeat(n, self.modules[n].state) for n in self._order]
         return out
 
+    def excuse_stall(self, seconds: float) -> None:
+        """The simulator itself was not running for `seconds` (VM, CPU starvation). Lockstep: that
+        silence is not the controller's, so the idle watchdog does not count it."""
+        if self.mode == "lockstep" and self._last_controller_frame is not None:
+            self._last_controller_frame += seconds
+            self.counters["stalls_excused"] += 1
+
     def _integrate_to_wall(self, now: float) -> None:
         """Realtime: integrate to `now` in steps of at most one period (the plant's substeps stay
         fine after a stall); a stall beyond MAX_CATCH_UP_S is not replayed but counted."""

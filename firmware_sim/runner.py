@@ -10,6 +10,11 @@ from firmware_sim.arm import ArmSimulator
 from mus_hil.ports import Port
 
 
+# A receive returning this much later than asked: this process was not running -- assumption
+# (the 1 ms tick is kept within a few ms here; starved by other processes it can be seconds).
+STALL_S = 0.05
+
+
 class SimRunner:
     def __init__(self, port: Port, arm: ArmSimulator, *, clock: Callable[[], float] = time.monotonic,
                  tick_interval: float = 0.001, epoch_clock: Callable[[], float] = time.time) -> None:
@@ -29,8 +34,11 @@ class SimRunner:
             self._send(self.arm.boot(self.clock()))
             next_tick = self.clock()
             while not self.stop_event.is_set():
+                asked = self.clock()
                 frame = self.port.recv(self.tick_interval)
                 now = self.clock()
+                if now - asked > self.tick_interval + STALL_S:
+                    self.arm.excuse_stall(now - asked - self.tick_interval)
                 if frame is not None:
                     self.frames_in += 1
                     self._send(self.arm.handle(frame, self._event_time(frame, now)))

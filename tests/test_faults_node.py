@@ -183,3 +183,37 @@ def test_simulator_reports_each_emcy_once_in_its_log(rig, protocol):
     line = describe_emcy(seen[0])
     assert line.startswith(f"node 1 EMCY 0x8250 COMMAND_WATCHDOG (detail {cycles + 1})") and "torque zero" in line
     assert describe_emcy(Emcy(1, 0, 0, 0, 0)) == "node 1 EMCY 0x0000 error reset"
+
+
+def test_a_stall_of_the_simulator_itself_is_not_the_controllers_silence(rig, protocol):
+    """Lockstep: the runner saw its own receive return 3 s late (the process was starved): the
+    idle watchdog does not count those 3 s; silence after them still trips it."""
+    arm = started_arm(rig, protocol, now=0.0)
+    command_all(arm, protocol, 0.3, 1, now=0.0)
+    arm.handle(protocol.sync(1), 0.0)
+    arm.excuse_stall(3.0)
+    assert not [m for m in decode(protocol, arm.tick(3.5)) if isinstance(m, Emcy)]
+    late = [m for m in decode(protocol, arm.tick(3.0 + rig.firmware.idle_watchdog + 0.01)) if isinstance(m, Emcy)]
+    assert {e.fault_code for e in late} == {Fault.IDLE_WATCHDOG}
+    assert arm.link_counters()["stalls_excused"] == 1
+
+
+def test_the_runner_reports_its_own_stalls(rig, protocol):
+    """A receive asked to wait one tick returns 2 s later: the runner tells the arm."""
+    from firmware_sim.runner import SimRunner
+    times = iter([0.0, 0.0, 0.0, 2.001])       # boot, first tick, before and after the receive
+    arm = started_arm(rig, protocol)
+    excused = []
+    arm.excuse_stall = excused.append
+
+    class Quiet:
+        def send(self, frame):
+            pass
+
+        def recv(self, timeout):
+            runner.stop()                      # one pass of the loop
+            return None
+
+    runner = SimRunner(Quiet(), arm, clock=lambda: next(times, 2.001), tick_interval=0.001)
+    runner.run()
+    assert runner.error is None and excused == [pytest.approx(2.0)]
