@@ -206,6 +206,13 @@ class FaultPipeline(Generic[Item]):
         self._queue.clear()
         return out
 
+    def release_all(self) -> bool:
+        """Make everything held due now, order kept; True if anything was held."""
+        items = self.drain()
+        for item in items:
+            self._enqueue(item, float("-inf"))
+        return bool(items)
+
     def __len__(self) -> int:
         return len(self._queue) + (self._held is not None)
 
@@ -394,14 +401,10 @@ class FaultInjectingPort:
 
     def _release_all(self) -> bool:
         """Synchronous link: deliver everything held now. True if anything moved."""
-        moved = False
-        for frame in self._tx.drain():
+        sent = self._tx.drain()
+        for frame in sent:
             self.port.send(frame)
-            moved = True
-        for frame in self._rx.drain():
-            self._rx._enqueue(frame, float("-inf"))
-            moved = True
-        return moved
+        return self._rx.release_all() or bool(sent)
 
     def close(self) -> None:
         close = getattr(self.port, "close", None)
