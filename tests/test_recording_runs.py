@@ -261,3 +261,16 @@ def test_resim_command_missing_mid_log_is_a_divergence(lockstep_log):
     path, _, _ = lockstep_log
     result = _resim_without(path, lambda commands: [commands[len(commands) // 2]])
     assert not result.exact
+
+
+def test_report_of_a_run_stopped_before_tracking_equals_the_live_run(tmp_path, capsys):
+    """No tracking samples: RMS figures are NaN live and null in the log; that is not a difference."""
+    rig = default_rig_path().read_text().replace("max_tracking_error_rad = 0.2 ", "max_tracking_error_rad = 0.000001 ")
+    (tmp_path / "rig.toml").write_text(rig)
+    (tmp_path / "mus_2dof.urdf").write_text((default_rig_path().parent / "mus_2dof.urdf").read_text())
+    log = tmp_path / "stopped.mcap"
+    run = mus_hil(capsys, "demo", "--mode", "direct", "--duration", "0.5", "--runs-dir", "none",
+                  "--rig", str(tmp_path / "rig.toml"), "--record", str(log))
+    assert run.returncode == 3
+    report = mus_hil(capsys, "report", str(log))
+    assert "these numbers equal the ones the live run printed" in report.stdout, report.stdout

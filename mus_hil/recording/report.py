@@ -9,6 +9,8 @@ the rig's trajectory, torque from JointCommand (quantised to the frame's 1e-4 N*
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -156,7 +158,18 @@ def _differences(recomputed: dict, live: dict | None) -> list[str]:
     if live is None:
         return []
     return [f"{key}: log gives {recomputed.get(key)!r}, the live run gave {live.get(key)!r}"
-            for key in _COMPARED if key in live and recomputed.get(key) != live.get(key)]
+            for key in _COMPARED if key in live and not _same(recomputed.get(key), live.get(key))]
+
+
+def _same(a, b) -> bool:
+    """Equal, with "no value" spelled NaN on one side and None (JSON null) on the other allowed:
+    a run stopped before tracking has NaN RMS figures live and null ones in the log's metadata."""
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    missing = lambda v: v is None or (isinstance(v, float) and math.isnan(v))  # noqa: E731
+    if missing(a) or missing(b):
+        return missing(a) and missing(b)
+    return a == b
 
 
 def format_report(report: LogReport) -> str:
