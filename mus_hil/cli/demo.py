@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from mus_hil.cli.operations import RunContext, add_operations_options, attach_status_line, finish
+from mus_hil.cli.operations import RunContext, add_operations_options, attach_status_line
 from mus_hil.cli.options import add_rig_options, add_run_options, load_rig_and_protocol, stop_on_signals
-from mus_hil.cli.report_table import format_table, result_dict
-from mus_hil.fault_injection import fault_summary
+from mus_hil.cli.outcome import report_outcome
 from mus_hil.recording.run_recording import RunRecording, add_record_option
 from mus_hil.runs import RunOptions, run_simulated
 
@@ -43,14 +41,5 @@ def run(args: argparse.Namespace) -> int:
         result = run_simulated(rig, protocol, options, session_hook=hook,
                                observer=recording.observer, tap=recording.tap)
         recording.finish(result, context)
-    print(format_table(result, args.controller))
-    data = result_dict(result, controller=args.controller, mode=args.mode, duration=args.duration,
-                       period=rig.cycle_period)
-    finish(args, context, data)
-    summary = fault_summary(result.counters)
-    if summary:
-        print(summary)
-    print(data["verdict"])
-    if not result.completed:
-        print(f"mus-hil demo: safe stop (exit {result.exit_code}): {result.reason}", file=sys.stderr)
+    report_outcome("demo", args, rig, context, result)
     return recording.exit_code(result.exit_code)
