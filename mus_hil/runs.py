@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from contextlib import ExitStack
 from dataclasses import dataclass
 
@@ -84,16 +86,7 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
         thread = start_in_thread(runner)
         stack.callback(thread.join, 5.0)
         stack.callback(runner.stop)
-        port = BusPort(ctrl_bus)
-        if tap is not None:
-            import time  # noqa: PLC0415
-            port = TappedPort(port, tap, clock=time.time)
-        session = ControllerSession(port, protocol, rig, law, mode=options.mode, duration=options.duration,
-                                    observer=observer)
-        if session_hook:
-            session_hook(session)
-        result = session.run()
-        result.counters.update(injected_counts(ctrl_bus))
+        result = _session_on_bus(ctrl_bus, protocol, rig, law, options, observer, tap, session_hook)
         if runner.error is not None:
             raise MusHilError(f"firmware simulator failed: {runner.error!r}")
         return result
@@ -115,19 +108,24 @@ def run_on_bus(rig: RigConfig, protocol: Protocol, options: RunOptions, *,
     law = make_controller(options.controller, rig)
     bus = _open_controller_bus(spec, rig, options.mode)
     try:
-        port: Port = BusPort(bus)
-        if tap is not None:
-            import time  # noqa: PLC0415
-            port = TappedPort(port, tap, clock=time.time)
-        session = ControllerSession(port, protocol, rig, law, mode=options.mode, duration=options.duration,
-                                    observer=observer)
-        if session_hook:
-            session_hook(session)
-        result = session.run()
-        result.counters.update(injected_counts(bus))
-        return result
+        return _session_on_bus(bus, protocol, rig, law, options, observer, tap, session_hook)
     finally:
         shutdown_quietly(bus)
+
+
+def _session_on_bus(bus, protocol: Protocol, rig: RigConfig, law, options: RunOptions,
+                    observer: SessionObserver | None, tap, session_hook) -> RunResult:
+    """Run the controller session on an open bus (frames shown to `tap` on the wall clock)."""
+    port: Port = BusPort(bus)
+    if tap is not None:
+        port = TappedPort(port, tap, clock=time.time)
+    session = ControllerSession(port, protocol, rig, law, mode=options.mode, duration=options.duration,
+                                observer=observer)
+    if session_hook:
+        session_hook(session)
+    result = session.run()
+    result.counters.update(injected_counts(bus))
+    return result
 
 
 def _direct_faults(bus: str | None) -> FaultSettings | None:
