@@ -13,6 +13,8 @@ from pathlib import Path
 import can
 import pytest
 
+from mus_hil.child_process import BridgeProcess
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -79,28 +81,7 @@ def cli(*args: str, timeout: float = 120, check: bool = False) -> subprocess.Com
     return result
 
 
-class Bridge:
-    """A `mus-hil bridge --port 0` process; `spec` is what its clients pass to --bus."""
-
-    def __init__(self) -> None:
-        self.process = subprocess.Popen([sys.executable, "-m", "mus_hil.cli", "bridge", "--port", "0"],
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
-        line = self.process.stdout.readline().strip()
-        if not line.startswith("bus: "):
-            self.close()
-            raise RuntimeError(f"bridge did not start: {line!r} {self.process.stderr.read()}")
-        self.spec = line.removeprefix("bus: ")
-
-    def close(self) -> None:
-        self.process.terminate()
-        try:
-            self.process.wait(5)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait(5)
-        for stream in (self.process.stdout, self.process.stderr):
-            if stream:
-                stream.close()
+Bridge = BridgeProcess      # `mus-hil bridge --port 0`; `.spec` is what its clients pass to --bus
 
 
 @pytest.fixture

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from mus_hil.bench.timing import ratio
+from mus_hil.child_process import BridgeProcess, ReadyProcess
 from mus_hil.errors import MusHilError
 from mus_hil.protocol import Protocol
 from mus_hil.rig import RigConfig
@@ -64,50 +62,11 @@ def lockstep_in_process(rig: RigConfig, protocol: Protocol, *, mode: str, durati
     return _best(runs)
 
 
-def repo_env() -> dict[str, str]:
-    """The child processes import this very checkout, whatever the working directory."""
-    root = str(Path(__file__).resolve().parents[2])
-    env = dict(os.environ)
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
-
-
-class _Child:
-    """A helper process whose first stdout line tells it is ready; always stopped on exit."""
-
-    def __init__(self, args: list[str], ready_prefix: str, timeout: float = 30.0) -> None:
-        self.process = subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True, env=repo_env())
-        self.line = self.process.stdout.readline().strip()
-        if not self.line.startswith(ready_prefix):
-            err = self.process.stderr.read() if self.process.poll() is not None else ""
-            self.close()
-            raise MusHilError(f"bench: {' '.join(args[:3])} did not start: {self.line!r} {err.strip()[:200]}")
-
-    def close(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(5)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(5)
-        for stream in (self.process.stdout, self.process.stderr):
-            if stream:
-                stream.close()
-
-    def __enter__(self) -> "_Child":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _firmware_sim(bus: str, rig: RigConfig) -> _Child:
+def _firmware_sim(bus: str, rig: RigConfig) -> ReadyProcess:
     args = ["-m", "firmware_sim.cli", "--bus", bus, "--mode", "lockstep"]
     if rig.path and Path(rig.path).is_file():
         args += ["--rig", rig.path]
-    return _Child(args, "firmware-sim:")
+    return ReadyProcess(args, "firmware-sim:")
 
 
 def lockstep_cross_process(rig: RigConfig, protocol: Protocol, bus: str, *, duration: float) -> LoopFigure:
@@ -121,8 +80,8 @@ def lockstep_cross_process(rig: RigConfig, protocol: Protocol, bus: str, *, dura
 
 
 def lockstep_over_bridge(rig: RigConfig, protocol: Protocol, *, duration: float) -> LoopFigure:
-    with _Child(["-m", "mus_hil.cli", "bridge", "--port", "0"], "bus: ") as bridge:
-        return lockstep_cross_process(rig, protocol, bridge.line.removeprefix("bus: "), duration=duration)
+    with BridgeProcess() as bridge:
+        return lockstep_cross_process(rig, protocol, bridge.spec, duration=duration)
 
 
 def vcan_present() -> bool:

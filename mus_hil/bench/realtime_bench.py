@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from mus_hil.bench.loop_bench import repo_env
+from mus_hil.child_process import repo_env
 from mus_hil.rig import RigConfig
 
 _QUANTILES = (("p50", "p50"), ("p99", "p99"), ("max", "max"))
