@@ -11,6 +11,7 @@ from typing import Any
 
 from mus_hil.config_reader import TableReader
 from mus_hil.errors import ConfigError
+from mus_hil.input_files import read_text
 from mus_hil.model import FrictionParams
 
 
@@ -146,13 +147,7 @@ def default_rig_path() -> Path:
 def load_rig(path: Path | str | None = None) -> RigConfig:
     """Read and validate a rig file; every problem is a ConfigError naming the key."""
     path = Path(path) if path is not None else default_rig_path()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"rig file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read rig file {path}: {exc}") from None
-    return parse_rig(text, path)
+    return parse_rig(read_text(path, "rig file", ConfigError), path)
 
 
 def parse_rig(text: str, path: Path | str = "<rig>") -> RigConfig:

@@ -12,6 +12,7 @@ import cantools
 from cantools.database import Database, Message
 
 from mus_hil.errors import CrcError, DlcError, ProtocolError, UnknownFrameError
+from mus_hil.input_files import read_text
 from mus_hil.protocol import definition as d
 from mus_hil.protocol.codec import FrameCodec, compile_codec
 from mus_hil.protocol.construct import fast_constructor
@@ -52,12 +53,7 @@ class DbcSource:
 def load_dbc_text(path: Path | str | None = None) -> DbcSource:
     """Read a DBC file; a missing or unreadable file is a ProtocolError."""
     path = Path(path) if path is not None else default_dbc_path()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProtocolError(f"DBC file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProtocolError(f"cannot read DBC file {path}: {exc}") from None
+    text = read_text(path, "DBC file", ProtocolError)
     return DbcSource(str(path), text, hashlib.sha256(text.encode()).hexdigest())
 
 
