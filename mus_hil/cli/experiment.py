@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -153,15 +152,10 @@ def run_table1(args: argparse.Namespace) -> int:
             args.plots.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ConfigError(f"cannot create plot directory {args.plots}: {exc}") from None
-    started = time.monotonic()
     specs = table1.table1_specs(controllers, mode=args.mode, duration=args.duration, seed=seed,
                                 rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
                                 controller_settings=settings)
-    results = run_all(specs, args.jobs, _progress)
-    data = table1.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
-                            controller_settings=settings)
-    print(table1.format_table(data))
-    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    results, data = _run_and_summarise(args, table1, specs, rig, settings, seed)
     if args.plots is not None:
         from mus_hil.experiments.plots import write_plots  # noqa: PLC0415
         files = write_plots({r["controller"]: r for r in results}, args.plots)
@@ -183,15 +177,10 @@ def _names(text: str, known: dict, option: str) -> list[str]:
 def run_variants(args: argparse.Namespace) -> int:
     rig, _, settings, seed = _prepare(args)
     names = _names(args.variants, variants.VARIANTS, "--variants")
-    started = time.monotonic()
     specs = variants.variant_specs(names, mode=args.mode, duration=args.duration, seed=seed,
                                    rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
                                    controller_settings=settings)
-    results = run_all(specs, args.jobs, _progress)
-    data = variants.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
-                              controller_settings=settings)
-    print(variants.format_table(data))
-    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    _, data = _run_and_summarise(args, variants, specs, rig, settings, seed)
     write_json(args.json, data)
     return 0
 
@@ -199,18 +188,20 @@ def run_variants(args: argparse.Namespace) -> int:
 def run_robustness(args: argparse.Namespace) -> int:
     rig, controllers, settings, seed = _prepare(args)
     cases = _names(args.cases, robustness.CASES, "--cases")
-    started = time.monotonic()
     specs = robustness.robustness_specs(controllers, cases, mode=args.mode, duration=args.duration, seed=seed,
                                         rig_path=resolve(args.rig), dbc_path=resolve(args.dbc),
                                         controller_settings=settings)
-    results = run_all(specs, args.jobs, _progress)
-    data = robustness.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
-                                controller_settings=settings)
-    print(robustness.format_table(data))
-    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    _, data = _run_and_summarise(args, robustness, specs, rig, settings, seed)
     write_json(args.json, data)
     return 0
 
 
-def dumps(data: dict) -> str:
-    return json.dumps(data, indent=2)
+def _run_and_summarise(args: argparse.Namespace, experiment, specs, rig, settings, seed) -> tuple[list[dict], dict]:
+    """Run an experiment's specs, summarise them with its module, print its table and the wall time."""
+    started = time.monotonic()
+    results = run_all(specs, args.jobs, _progress)
+    data = experiment.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
+                                controller_settings=settings)
+    print(experiment.format_table(data))
+    print(f"wall time {time.monotonic() - started:.1f} s", file=sys.stderr)
+    return results, data
