@@ -119,10 +119,6 @@ def to_message(frame: Frame) -> can.Message:
                        check=False)
 
 
-def to_frame(message: can.Message) -> Frame:
-    return Frame(message.arbitration_id, bytes(message.data), message.timestamp)
-
-
 # SocketCAN error-frame class bit (linux/can/error.h): the controller went bus-off.
 CAN_ERR_BUSOFF = 0x40
 
