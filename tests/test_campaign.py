@@ -95,8 +95,8 @@ def _summary(results):
 
 def test_map_difference_and_noise_floor():
     """acd vs nzs: mean over seeds; floor = largest seed departure from it + the integration's change."""
-    costs = {("acd", 1, None): 0.98, ("acd", 2, None): 0.96, ("acd", 1, 20): 0.985,
-             ("nzs", 1, None): 1.0, ("nzs", 2, None): 1.0, ("nzs", 1, 20): 1.0}
+    costs = {("acd", 1, None): 0.98, ("acd", 2, None): 0.96, ("acd", 1, coupling_map.CHECK_SUBSTEPS): 0.985,
+             ("nzs", 1, None): 1.0, ("nzs", 2, None): 1.0, ("nzs", 1, coupling_map.CHECK_SUBSTEPS): 1.0}
 
     def result(spec):
         return _fake(spec, costs.get((spec.controller, spec.seed, spec.substeps), 2.0), 1e-3)

@@ -4,6 +4,7 @@ the JTF weight β, and the cross-term (quadratic) basis, for acd and nzs alike."
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from mus_hil.control.base import Measurement
 from mus_hil.control.critic import QuadraticBasis
 from mus_hil.control.design_model import CoupledDesignModel, rotor_mass
 from mus_hil.errors import ConfigError
-from mus_hil.rig import load_rig
+from mus_hil.rig import default_rig_path, load_rig
 from mus_hil.trajectory import Reference
 
 RIG = load_rig()
@@ -60,6 +61,21 @@ def test_coupled_design_model_with_and_without_joint_torque_feedback():
     assert 0.1 < none.coupling([0.0, 0.0]) < 0.3
     assert not np.allclose(none.input_matrix([0.0, 0.0]), none.input_matrix([0.0, 1.5]))
     assert np.all(np.diag(none.input_matrix([0.0, 0.0])) < g)            # heavier: less acceleration per N·m
+
+
+@pytest.mark.parametrize("rig_name", ["default", "mus_3dof"])
+def test_the_cycles_plain_float_input_matrix_is_lapacks(rig_name):
+    """input_matrix_rows (the per-cycle path, closed form for two joints) equals numpy's solve."""
+    rig = load_rig(Path(default_rig_path()).with_name(f"{rig_name}.toml"))
+    design = CoupledDesignModel(rig, jtf_weight=0.25)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-3.0, 3.0, len(rig.modules))
+        expected = design.input_matrix(q)
+        rows = np.array(design.input_matrix_rows(tuple(q))).reshape(expected.shape)
+        assert np.allclose(rows, expected, rtol=1e-13, atol=1e-13 * np.abs(expected).max())
+    assert CoupledDesignModel(rig, jtf_weight=1.0).input_matrix_rows(q) == \
+        CoupledDesignModel(rig, jtf_weight=1.0).input_matrix(q).ravel().tolist()
 
 
 def test_quadratic_basis_gives_the_lq_answer_and_coupling_separates_the_games():

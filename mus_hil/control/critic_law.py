@@ -140,8 +140,8 @@ class CriticLaw:
     def update_design_model(self, measurement: Measurement) -> None:
         """A configuration-dependent coupled design model follows the measured position."""
         if self.design is not None and self.design.links is not None:
-            self.game.b = self.design.input_matrix(measurement.position)
-            self._b = self.game.b.ravel().tolist()
+            self._b = self.design.input_matrix_rows(measurement.position)
+            self.game.b = np.array(self._b).reshape(self.game.b.shape)
 
     def policy_at(self, z: np.ndarray):
         """(∇σ(z), the critics' gradients (critics, n), û3, ψ̂) at critic input z, as numpy arrays

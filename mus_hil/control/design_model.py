@@ -53,6 +53,8 @@ class CoupledDesignModel:
                                   "rig.links_urdf (the link model)")
             self.links = _link_model(rig)
         self._constant = None if self.links is not None else self._solve(self.rotors)
+        self._rotor_rows = self.rotors.tolist()
+        self._gear_list = self.gear.tolist()
 
     def _solve(self, mass: np.ndarray) -> np.ndarray:
         return np.linalg.solve(mass, np.diag(self.gear))
@@ -68,6 +70,16 @@ class CoupledDesignModel:
             return self._constant
         return self._solve(self.mass(np.asarray(q, dtype=float)))
 
+    def input_matrix_rows(self, q) -> list[float]:
+        """B̂(q) row-major in plain floats: the cycle's path (numpy on a 2 × 2 costs more than the
+        arithmetic); the same matrix as input_matrix to rounding."""
+        if self._constant is not None:
+            return self._constant.ravel().tolist()
+        m = self.links.mass_rows(q)
+        w = self.link_weight
+        mass = [[r + w * v for r, v in zip(rotor_row, row)] for rotor_row, row in zip(self._rotor_rows, m)]
+        return solve_diagonal_rhs(mass, self._gear_list)
+
     def coupling(self, q) -> float:
         """κ = |M̂_12| / √(M̂_11 M̂_22) for two joints (the largest pair for more)."""
         m = self.mass(np.asarray(q, dtype=float))
@@ -75,3 +87,15 @@ class CoupledDesignModel:
         k = np.abs(m / np.outer(d, d))
         np.fill_diagonal(k, 0.0)
         return float(k.max())
+
+
+
+def solve_diagonal_rhs(mass: list[list[float]], diagonal: list[float]) -> list[float]:
+    """X = M⁻¹ diag(d), row-major: in closed form for two joints (a numpy call on a 2 × 2 costs ten
+    times the arithmetic), by LAPACK for more."""
+    if len(diagonal) == 2:
+        (a, b), (c, d) = mass
+        inv = 1.0 / (a * d - b * c)
+        g0, g1 = diagonal
+        return [d * inv * g0, -b * inv * g1, -c * inv * g0, a * inv * g1]
+    return np.linalg.solve(np.array(mass), np.diag(diagonal)).ravel().tolist()

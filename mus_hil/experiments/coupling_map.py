@@ -21,8 +21,9 @@ from mus_hil.experiments.lq_game import cost_ratio, coupling
 CONTROLLERS = ("acd", "nzs", "nzs-et")
 BASELINES = ("nzs", "nzs-et")
 # The integration part of the noise floor: the first seed again at this many plant steps per cycle
-# (finer than the simulator's default plant step).
-CHECK_SUBSTEPS = 20
+# (the simulator's default is one). The plant's scheme is second order, so 4 steps leave 1/16 of the
+# default's integration error; 20 cost twice the run time and measured no better (docs/results.md).
+CHECK_SUBSTEPS = 4
 DESIGN = {"design_model": "coupled", "basis": "quadratic"}
 
 

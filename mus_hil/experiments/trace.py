@@ -23,6 +23,7 @@ class TraceObserver(SessionObserver):
         self.compensation = compensation
         self.q = q
         self.r = r
+        self._q, self._r = [float(v) for v in q], [float(v) for v in r]   # plain floats: once per cycle
         self.dt = dt
         self.every = every
         self.integral_cost = 0.0
@@ -46,9 +47,9 @@ class TraceObserver(SessionObserver):
         u1 = self.compensation.u1(m, ref)
         u2 = self.compensation.u2(ref)
         cost = 0.0
-        for i, (v, vd, tau) in enumerate(zip(m.velocity, ref.velocity, record.torque)):
-            extra = tau - u1[i] - u2[i]
-            cost += self.q[i] * (v - vd) ** 2 + self.r[i] * extra * extra
+        for qi, ri, v, vd, tau, a, b in zip(self._q, self._r, m.velocity, ref.velocity, record.torque, u1, u2):
+            extra = tau - a - b
+            cost += qi * (v - vd) ** 2 + ri * extra * extra
         self.integral_cost += cost * self.dt
         self.tracking_cycles += 1
         if record.output.internals.get("event"):

@@ -34,6 +34,10 @@ class LinkDynamics(Protocol):
         """``h(q, v)``: Coriolis + centrifugal + gravity torques, shape (n,)."""
         ...
 
+    def mass_rows(self, q) -> list[list[float]]:
+        """``M_L(q)`` as Python lists (a configuration-dependent design model's hot path)."""
+        ...
+
     def potential(self, q: np.ndarray) -> float:
         """Gravitational potential energy ``V(q)`` in J (zero reference: base frame origin)."""
         ...
@@ -99,6 +103,12 @@ class PinocchioLinks:
             m[i][j] = m[j][i]
         return m, self._nle(self.model, self.data, q, v).tolist()
 
+    def mass_rows(self, q) -> list[list[float]]:
+        m = self._crba(self.model, self.data, np.asarray(q, dtype=float)).tolist()
+        for i, j in self._lower:
+            m[i][j] = m[j][i]
+        return m
+
     def potential(self, q: np.ndarray) -> float:
         return float(self._pin.computePotentialEnergy(self.model, self.data, q))
 
@@ -143,6 +153,9 @@ class PlanarTwoLink:
 
     def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[list[list[float]], list[float]]:
         return self.mass_matrix(q).tolist(), self.bias(q, v).tolist()
+
+    def mass_rows(self, q) -> list[list[float]]:
+        return self.mass_matrix(q).tolist()
 
     def potential(self, q: np.ndarray) -> float:
         s1, s12 = math.sin(q[0]), math.sin(q[0] + q[1])
