@@ -62,7 +62,11 @@ def run_simulated(rig: RigConfig, protocol: Protocol, options: RunOptions, *, si
         port = link if tap is None else TappedPort(link, tap, clock=lambda: arm.sim_time)
         session = ControllerSession(port, protocol, rig, law, mode="lockstep", duration=options.duration,
                                     observer=observer, drive=make_drive(rig, protocol))
-        return _run_session(session, link, session_hook, options.digest)
+        result = _run_session(session, link, session_hook, options.digest)
+        if result.timing:
+            # The session runs its lockstep cycle over the in-memory link; the timing names the run's mode.
+            result.timing["mode"] = "direct"
+        return result
 
     spec = parse_bus_spec(options.bus or rig.bus)
     if not spec.is_virtual:

@@ -82,4 +82,5 @@ def test_demo_runs_the_papers_controller_and_names_the_comparison(capsys):
     result = mus_hil(capsys, "demo", "--mode", "direct", "--duration", "0.05", "--runs-dir", "none")
     assert result.returncode == 0, result.stderr
     assert "controller acd," in result.stdout
+    assert "timing (direct, SYNC from lockstep)" in result.stdout       # the run's mode, not the cycle's
     assert "mus-hil experiment table1" in result.stdout.strip().splitlines()[-1]
