@@ -21,7 +21,7 @@ def test_direct_and_lockstep_give_the_same_numbers():
 
 def test_table1_cli_writes_every_field(tmp_path, capsys):
     out = tmp_path / "t1.json"
-    code = main(["experiment", "table1", "--duration", "0.3", "--jobs", "1", "--json", str(out)])
+    code = main(["experiment", "table1", "--duration", "0.3", "--serial", "--json", str(out)])
     assert code == 0
     data = json.loads(out.read_text())
     for name in ("acd", "nzs", "pd", "oracle"):

@@ -71,8 +71,8 @@ def test_resim_passes_on_its_own_log_and_fails_with_another_controller(tmp_path,
 
 
 def test_experiment_writes_one_case_per_run(tmp_path, capsys):
-    result = mus_hil(capsys, "experiment", "table1", "--controllers", "pd,oracle", "--duration", "0.2", "--jobs",
-                     "1", "--junit", str(tmp_path / "t1.xml"))
+    result = mus_hil(capsys, "experiment", "table1", "--controllers", "pd,oracle", "--duration", "0.2", "--serial",
+                     "--junit", str(tmp_path / "t1.xml"))
     assert result.returncode == 0, result.stderr
     suite, cases = read(tmp_path / "t1.xml")
     assert set(cases) == {"pd", "oracle"} and suite.get("failures") == "0"

@@ -133,7 +133,7 @@ def test_nzs_et_log_resimulates_exactly_and_reports_the_live_numbers(tmp_path, e
 
 def test_table1_has_the_event_triggered_row_and_the_papers_comparison(tmp_path, capsys):
     out = tmp_path / "t1.json"
-    code = main(["experiment", "table1", "--duration", "0.5", "--jobs", "1", "--controllers", "nzs-et,acd",
+    code = main(["experiment", "table1", "--duration", "0.5", "--serial", "--controllers", "nzs-et,acd",
                  "--json", str(out)])
     assert code == 0
     data = json.loads(out.read_text())

@@ -16,7 +16,7 @@ from mus_hil.errors import ConfigError
 from mus_hil.plotting import plot_directory
 from mus_hil.experiments import coupling_map, robustness, table1, variants
 from mus_hil.experiments.campaign import CAMPAIGN_EXTRA, CampaignRun, Engine, dask_available, run_campaign
-from mus_hil.experiments.cases import default_jobs, resolve, run_all
+from mus_hil.experiments.cases import resolve
 from mus_hil.experiments.progress import ProgressBar
 
 
@@ -30,12 +30,12 @@ def register(subparsers) -> None:
     t1.add_argument("--plots", type=_path, default=None, help="write PNG figures (paper Figs 3-8) to this directory")
     t1.set_defaults(func=run_table1)
     rb = sub.add_parser("robustness", help="each controller under friction, payload, noise, collision, frame loss")
-    _common(rb, default_duration=20.0, default_controllers=table1.DEFAULT_CONTROLLERS, campaign=True)
+    _common(rb, default_duration=20.0, default_controllers=table1.DEFAULT_CONTROLLERS)
     rb.add_argument("--cases", default=",".join(robustness.CASES),
                     help=f"comma-separated cases (default: all: {','.join(robustness.CASES)})")
     rb.set_defaults(func=run_robustness)
     va = sub.add_parser("variants", help="acd and nzs under each critic design decision (docs/results.md)")
-    _common(va, default_duration=20.0, campaign=True)
+    _common(va, default_duration=20.0)
     va.add_argument("--variants", default=",".join(variants.VARIANTS),
                     help=f"comma-separated variants (default: all: {','.join(variants.VARIANTS)})")
     va.add_argument("--substeps", type=_substeps, default=None,
@@ -44,7 +44,7 @@ def register(subparsers) -> None:
     va.set_defaults(func=run_variants)
     mp = sub.add_parser("map", help="the coupling map: acd vs nzs and nzs-et over beta, payload, frequency, "
                                     "r_cross/r (on Dask, resumable)")
-    _common(mp, default_duration=coupling_map.FULL.duration, campaign=True, controllers=False)
+    _common(mp, default_duration=coupling_map.FULL.duration, controllers=False)
     mp.add_argument("--quick", action="store_true",
                     help="the small map: beta 0,1 x payload 1,3 x 0.5,1.5 Hz x r_cross/r 1 x seeds 1,2")
     for option, what in (("--beta", "JTF shares beta"), ("--payload", "payload scales"),
@@ -65,7 +65,7 @@ def _path(text: str):
 
 
 def _common(parser: argparse.ArgumentParser, *, default_duration: float,
-            default_controllers: str = "nzs,acd,pd,oracle", campaign: bool = False, controllers: bool = True) -> None:
+            default_controllers: str = "nzs,acd,pd,oracle", controllers: bool = True) -> None:
     add_rig_options(parser)
     if controllers:
         parser.add_argument("--controllers", default=default_controllers,
@@ -85,14 +85,11 @@ def _common(parser: argparse.ArgumentParser, *, default_duration: float,
     parser.add_argument("--critic-set", action="append", default=[], metavar="KEY=VALUE",
                         help="set a [controller.acd]/[controller.nzs] key for both (TOML value), "
                              "e.g. --critic-set filter_lambda=[100.0,100.0]; repeatable")
-    if campaign:
-        parser.add_argument("--workers", type=_workers, default=None,
-                            help="workers of the local Dask cluster (default: one per core)")
-        parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                            help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (default: a local one)")
-        parser.add_argument("--serial", action="store_true", help="run every case in this process, without Dask")
-    else:
-        parser.add_argument("--jobs", type=int, default=default_jobs(), help="worker processes (default: 2)")
+    parser.add_argument("--workers", type=_workers, default=None,
+                        help="workers of the local Dask cluster (default: one per core)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (default: a local one)")
+    parser.add_argument("--serial", action="store_true", help="run every case in this process, without Dask")
     parser.add_argument("--json", type=_path, default=None, help="write the results as JSON to this file")
     add_junit_option(parser)
 
@@ -149,8 +146,6 @@ def _key_value(item: str) -> tuple[str, object]:
 
 def _prepare(args, controllers_text: str | None = None):
     load_simulator()                                # no simulator: one clear error before any run
-    if getattr(args, "jobs", 1) < 1:
-        raise ConfigError("--jobs must be >= 1")
     rig = load_whole_rig(args.rig)
     from mus_hil.protocol import Protocol
     Protocol.load(rig.dbc_path(args.dbc), rig.node_ids)   # bad DBC: one clear error here, not in a worker
@@ -161,12 +156,6 @@ def _prepare(args, controllers_text: str | None = None):
         CONTROLLERS[name](prepare_rig(RunSpec(name, rig_path=resolve(args.rig), controller_settings=settings)))
     seed = args.seed if args.seed is not None else rig.seed
     return rig, controllers, settings, seed
-
-
-def _progress(done: int, total: int, spec, result: dict) -> None:
-    status = "ok" if result["completed"] else f"STOPPED ({result['reason']})"
-    print(f"[{done}/{total}] {spec.case} / {spec.controller}: {status}, {result['wall_time_s']:.1f} s",
-          file=sys.stderr, flush=True)
 
 
 def run_table1(args: argparse.Namespace) -> int:
@@ -265,10 +254,7 @@ def _load() -> str:
 def _run_and_summarise(args: argparse.Namespace, experiment, specs, rig, settings, seed) -> tuple[list[dict], dict]:
     """Run an experiment's specs, summarise them with its module, print its table and the wall time."""
     started = time.monotonic()
-    if hasattr(args, "jobs"):
-        results = run_all(specs, args.jobs, load_simulator(), _progress)
-    else:
-        results = _campaign(f"{args.experiment}", specs, _engine(args)).results
+    results = _campaign(f"{args.experiment}", specs, _engine(args)).results
     data = experiment.summarise(results, mode=args.mode, duration=args.duration, seed=seed, rig=rig.name,
                                 controller_settings=settings)
     print(experiment.format_table(data))

@@ -146,35 +146,5 @@ def _dropped(counters: dict) -> int | None:
     return sum(found) if found else None
 
 
-def run_all(specs: list[RunSpec], jobs: int, simulator: Simulator, progress=None) -> list[dict]:
-    """Run specs (in worker processes when jobs > 1), results in the order of specs."""
-    results: list[dict | None] = [None] * len(specs)
-    done = 0
-    if jobs <= 1 or len(specs) == 1:
-        for i, spec in enumerate(specs):
-            results[i] = run_case(spec, simulator)
-            done += 1
-            if progress:
-                progress(done, len(specs), spec, results[i])
-        return results  # type: ignore[return-value]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-        futures = {pool.submit(run_case, spec, simulator): i for i, spec in enumerate(specs)}
-        for future in as_completed(futures):
-            i = futures[future]
-            results[i] = future.result()
-            done += 1
-            if progress:
-                progress(done, len(specs), specs[i], results[i])
-    return results  # type: ignore[return-value]
-
-
-def default_jobs() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
-
-
 def resolve(path: Path | None) -> str | None:
     return None if path is None else str(path)
