@@ -8,6 +8,8 @@ rather than samples, so an hour at 1 kHz costs the same memory as five seconds.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
+from itertools import accumulate
 from dataclasses import dataclass
 
 NAN = float("nan")
@@ -60,24 +62,26 @@ class LatencyHistogram:
 
     def percentile(self, p: float) -> float:
         """Upper edge of the bin holding the p-th percentile (0..100); the exact max above the range."""
+        return self.percentiles((p,))[0]
+
+    def percentiles(self, ps: tuple[float, ...]) -> list[float]:
+        """percentile(p) for each p, from one cumulative pass over the bins."""
         if not self.count:
-            return NAN
-        rank = max(1, math.ceil(p / 100.0 * self.count))
-        seen = 0
-        for index, n in enumerate(self.bins):
-            seen += n
-            if seen >= rank:
-                if index == len(self.bins) - 1:
-                    return self.max
-                return min((index + 1) * self.resolution, self.max)
-        return self.max
+            return [NAN for _ in ps]
+        cumulative = list(accumulate(self.bins))
+        last = len(self.bins) - 1
+        out = []
+        for p in ps:
+            index = bisect_left(cumulative, max(1, math.ceil(p / 100.0 * self.count)))
+            out.append(self.max if index >= last else min((index + 1) * self.resolution, self.max))
+        return out
 
     def summary_us(self) -> dict[str, float | int | None]:
         def us(value: float) -> float | None:
             return None if value != value else round(value * 1e6, 1)
+        p50, p90, p99, p99_9 = self.percentiles((50, 90, 99, 99.9))
         return {"count": self.count, "mean": us(self.total / self.count if self.count else NAN),
-                "p50": us(self.percentile(50)), "p90": us(self.percentile(90)),
-                "p99": us(self.percentile(99)), "p99_9": us(self.percentile(99.9)), "max": us(self.max)}
+                "p50": us(p50), "p90": us(p90), "p99": us(p99), "p99_9": us(p99_9), "max": us(self.max)}
 
 
 class TimingStats:

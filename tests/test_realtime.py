@@ -167,6 +167,24 @@ def test_latency_histogram_percentiles_and_overflow():
     assert h.percentile(100) == 0.25 and h.summary_us()["max"] == 250000.0
 
 
+def test_latency_histogram_percentiles_are_the_nearest_rank_bins_upper_edge():
+    """Every percentile is the upper edge of the bin of the nearest-rank sample (the exact max when that
+    sample is the largest or beyond the range), whatever the mix."""
+    rng = random.Random(7)
+    for _ in range(50):
+        h = LatencyHistogram(resolution=1e-6, limit=1e-3)
+        values = [rng.choice((rng.uniform(0.0, 2e-3), rng.expovariate(1e4), 0.0)) for _ in range(rng.randint(1, 400))]
+        for v in values:
+            h.add(v)
+        ordered = sorted(values)
+        for p in (0.0, 10.0, 50.0, 90.0, 99.0, 99.9, 100.0):
+            v = ordered[max(1, math.ceil(p / 100.0 * len(values))) - 1]
+            expected = ordered[-1] if v >= 1e-3 else min((int(v / 1e-6) + 1) * 1e-6, ordered[-1])
+            assert h.percentile(p) == expected
+        assert list(h.summary_us().values())[2:6] == [
+            round(h.percentile(p) * 1e6, 1) for p in (50, 90, 99, 99.9)]
+
+
 def test_timing_stats_runs_of_misses():
     stats = TimingStats(1e-3, miss_limit=10)
 
