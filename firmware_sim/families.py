@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol as Interface
 
+from firmware_sim.compiled_stage import prefer_compiled
 from mus_hil.errors import ConfigError
 from mus_hil.protocol import Frame, Protocol
 from mus_hil.rig import RigConfig
@@ -47,6 +48,8 @@ def make_arm(rig: RigConfig, protocol: Protocol, mode: str = "lockstep",
     if factory is None:
         raise ConfigError(f"no simulated modules for drive family {rig.drive_family!r}; "
                           f"simulated: {', '.join(sorted(_FAMILIES))}")
+    if mode == "realtime":
+        prefer_compiled()           # the plant answers the wall clock: compiled, before the run starts
     return factory(rig, protocol, mode, overrides or SimOverrides())
 
 

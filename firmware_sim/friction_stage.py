@@ -154,3 +154,27 @@ def solve_stage_2(m00: float, m01: float, m10: float, m11: float, b0: float, b1:
             t *= 0.5
             halvings += 1
     return v0, v1
+
+
+def sdirk_stages_2(m00: float, m01: float, m10: float, m11: float, c0: float, c1: float,
+                   q0: float, q1: float, v0: float, v1: float, a0: float, a1: float, beta: float, rest: float,
+                   g0: float, g1: float, f0: FrictionTuple, f1: FrictionTuple,
+                   inv_eps: float) -> tuple[float, float, float, float, float, float]:
+    """Both implicit stages of one step for two joints, given the step's link terms (M and the forces
+    c): (q0, q1, v0, v1, a0, a1) after the step. One call per step, so that compiled it crosses
+    into machine code once (firmware_sim.compiled_stage)."""
+    s0, s1 = solve_stage_2(m00, m01, m10, m11, c0, c1, v0, v1, q0, q1, beta, g0, g1, f0, f1,
+                           inv_eps, v0 + beta * a0, v1 + beta * a1)
+    a0 = (s0 - v0) / beta
+    a1 = (s1 - v1) / beta
+    w0 = v0 + rest * a0
+    w1 = v1 + rest * a1
+    q0 += rest * s0
+    q1 += rest * s1
+    v0, v1 = solve_stage_2(m00, m01, m10, m11, c0, c1, w0, w1, q0, q1, beta, g0, g1, f0, f1,
+                           inv_eps, w0 + beta * a0, w1 + beta * a1)
+    a0 = (v0 - w0) / beta
+    a1 = (v1 - w1) / beta
+    q0 += beta * v0
+    q1 += beta * v1
+    return q0, q1, v0, v1, a0, a1

@@ -80,7 +80,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_sim.friction_stage import solve_stage, solve_stage_2
+from firmware_sim.compiled_stage import two_joint_stages
+from firmware_sim.friction_stage import solve_stage
 from mus_hil.physics.friction import DEFAULT_SIGN_VELOCITY
 from mus_hil.physics.links import LinkDynamics
 from mus_hil.physics.modules import ModuleTruth, coupling_matrices, rotor_mass_matrix, rotor_spin_matrix
@@ -131,18 +132,19 @@ class Plant:
         self._im = [float(m.rotor_inertia) for m in mods]
         self._fric = [m.friction for m in mods]
         self._fric_tuples = [
-            (
-                f.viscous,
-                f.coulomb,
-                f.stribeck,
-                f.stribeck_shape,
-                f.position_amplitude,
-                f.position_frequency,
+            (   # floats: the compiled stage solver is built for float tuples
+                float(f.viscous),
+                float(f.coulomb),
+                float(f.stribeck),
+                float(f.stribeck_shape),
+                float(f.position_amplitude),
+                float(f.position_frequency),
             )
             for f in self._fric
         ]
         self._eps = float(params.sign_velocity)
         self._substeps = int(params.substeps)
+        self._stages_2 = two_joint_stages()
         lam, _ = coupling_matrices(mods)
         self._lam = lam.tolist()
         a = rotor_spin_matrix(mods, lam)  # a_i rows: ω = A θ̇
@@ -269,6 +271,7 @@ class Plant:
         (r00, r01), (r10, r11) = self._mrot
         g0, g1 = self._gamma
         f0, f1 = self._fric_tuples
+        stages = self._stages_2
         inv_eps = 1.0 / self._eps
         beta = GAMMA * h
         rest = h - beta
@@ -288,21 +291,8 @@ class Plant:
             (l00, l01), (l10, l11) = ml
             h0, h1 = hl
             m00, m01, m10, m11 = l00 + r00, l01 + r01, l10 + r10, l11 + r11
-            c0, c1 = b0 - h0, b1 - h1
-            s0, s1 = solve_stage_2(m00, m01, m10, m11, c0, c1, v0, v1, q0, q1, beta, g0, g1, f0, f1,
-                                   inv_eps, v0 + beta * a0, v1 + beta * a1)
-            a0 = (s0 - v0) / beta
-            a1 = (s1 - v1) / beta
-            w0 = v0 + rest * a0
-            w1 = v1 + rest * a1
-            q0 += rest * s0
-            q1 += rest * s1
-            v0, v1 = solve_stage_2(m00, m01, m10, m11, c0, c1, w0, w1, q0, q1, beta, g0, g1, f0, f1,
-                                   inv_eps, w0 + beta * a0, w1 + beta * a1)
-            a0 = (v0 - w0) / beta
-            a1 = (v1 - w1) / beta
-            q0 += beta * v0
-            q1 += beta * v1
+            q0, q1, v0, v1, a0, a1 = stages(m00, m01, m10, m11, b0 - h0, b1 - h1, q0, q1, v0, v1, a0, a1,
+                                            beta, rest, g0, g1, f0, f1, inv_eps)
         q[0], q[1], v[0], v[1] = q0, q1, v0, v1
         self._acc = [a0, a1]
         # _sensor_torque for two joints, written out

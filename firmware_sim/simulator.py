@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 
+from firmware_sim.compiled_stage import prefer_compiled
 from firmware_sim.families import EmulatedArm, make_arm
 from firmware_sim.runner import SimRunner, start_in_thread
 from mus_hil.ports import Port
@@ -38,6 +39,9 @@ class FirmwareSimulator:
     def serve(self, port: Port, arm: EmulatedArm) -> _Served:
         runner = SimRunner(port, arm)
         return _Served(runner, start_in_thread(runner))
+
+    def expect_many_runs(self) -> None:
+        prefer_compiled()
 
     def program(self) -> list[str]:
         return ["-m", "firmware_sim.cli"]

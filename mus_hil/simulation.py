@@ -29,6 +29,10 @@ class SimOverrides:
     substeps: int | None = None                 # plant integration steps per cycle (None: the plant's default)
 
 
+# Environment switch of a simulator's compiled code: "1" always where it can, "0" never, unset: where
+# it pays (campaigns, realtime runs).
+COMPILE_SWITCH = "MUS_HIL_COMPILED"
+
 class SimulatedArm(Protocol):
     """Every joint module of a rig, simulated: reacts to frames and to time (a DirectLink node)."""
 
@@ -60,6 +64,11 @@ class Simulator(Protocol):
 
     def serve(self, port: Port, arm: SimulatedArm) -> ServedArm:
         """Run `arm` on `port` in a thread (receive, react, send; tick when idle)."""
+        ...
+
+    def expect_many_runs(self) -> None:
+        """This process is about to run many cases (a campaign): start-up costs that pay off over them
+        (compiling the plant) are worth it from now on."""
         ...
 
     def program(self) -> list[str]:

@@ -62,6 +62,8 @@ def _is_open_bus(o) -> bool:
         return isinstance(o, can.BusABC) and not getattr(o, "_is_shutdown", True)
     except RuntimeError:        # python canopen's placeholder network refuses every attribute
         return False
+    except ReferenceError:      # a weak proxy (numba keeps some) whose object is gone
+        return False
 
 
 def _open_buses() -> list[can.BusABC]:

@@ -31,7 +31,7 @@ TINY = BenchOptions(codec_calls=50, repeats=1, control_duration=0.1, direct_dura
 ALWAYS = {
     "encode_us": ("encode_struct_us", "encode_vs_struct"),
     "decode_us": ("decode_struct_us", "decode_vs_struct"),
-    "plant_step_us": ("plant_step_reference_us", "plant_step_share_of_cycle"),
+    "plant_step_us": ("plant_step_reference_us", "plant_step_share_of_cycle", "plant_step_python_us"),
     "direct_cycle_us": ("direct_x_realtime", "direct_vs_direct"),
     "floor_cycle_us": ("floor_plant_us", "floor_x_realtime", "direct_vs_floor"),
     "virtual_cycle_us": ("virtual_x_realtime", "virtual_vs_direct"),

@@ -67,6 +67,9 @@ class Simulated:
     def serve(self, port, arm):
         return SIMULATOR.serve(port, arm)
 
+    def expect_many_runs(self):
+        SIMULATOR.expect_many_runs()
+
     def program(self):
         return SIMULATOR.program()
 

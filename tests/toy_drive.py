@@ -170,5 +170,9 @@ class ToySimulator:
         from firmware_sim.simulator import SIMULATOR
         return SIMULATOR.serve(port, arm)
 
+    def expect_many_runs(self) -> None:
+        from firmware_sim.simulator import SIMULATOR
+        SIMULATOR.expect_many_runs()
+
     def program(self) -> list[str]:
         raise NotImplementedError("the toy modules have no program of their own")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 from mus_hil.bench.timing import ratio
@@ -12,7 +13,7 @@ from mus_hil.protocol import Protocol
 from mus_hil.rig import RigConfig
 from mus_hil.runs import RunOptions, run_simulated
 from mus_hil.session import CycleRecord, SessionObserver
-from mus_hil.simulation import Simulator
+from mus_hil.simulation import COMPILE_SWITCH, Simulator
 from mus_hil.trajectory import Reference
 
 
@@ -61,16 +62,34 @@ def bench_control(rig: RigConfig, inputs: _Inputs, repeats: int) -> dict[str, ob
 
 def bench_plant(rig: RigConfig, protocol: Protocol, simulator: Simulator, inputs: _Inputs,
                 repeats: int) -> dict[str, object]:
-    """µs per plant step (one cycle: all substeps) under the recorded torques, vs the cycle period."""
+    """µs per plant step (one cycle: all substeps) under the recorded torques, vs the cycle period:
+    the plant as campaigns and realtime runs build it (compiled where the simulator can), and as a
+    single lockstep or direct run builds it (the simulator's Python, no compile at start-up)."""
     period = rig.cycle_period
-    best = float("inf")
-    for _ in range(repeats):
-        plant = simulator.arm(rig, protocol, "lockstep").plant
-        step = plant.step
-        started = time.perf_counter()
-        for torque in inputs.torques:
-            step(torque, period)
-        best = min(best, (time.perf_counter() - started) / len(inputs.torques) * 1e6)
+    python = _time_plant(rig, protocol, simulator, inputs, repeats, compiled="0")
+    best = _time_plant(rig, protocol, simulator, inputs, repeats, compiled="1")
     return {"plant_step_us": best, "plant_step_reference_us": period * 1e6,
-            "plant_step_share_of_cycle": ratio(best, period * 1e6),
-            "plant_substeps": plant.params.substeps}
+            "plant_step_share_of_cycle": ratio(best, period * 1e6), "plant_step_python_us": python,
+            "plant_substeps": simulator.arm(rig, protocol, "lockstep").plant.params.substeps}
+
+
+def _time_plant(rig: RigConfig, protocol: Protocol, simulator: Simulator, inputs: _Inputs, repeats: int,
+                compiled: str) -> float:
+    """Best µs per step over `repeats` fresh plants, with the simulator's compile switch set so."""
+    previous = os.environ.get(COMPILE_SWITCH)
+    os.environ[COMPILE_SWITCH] = compiled
+    try:
+        period = rig.cycle_period
+        best = float("inf")
+        for _ in range(repeats):
+            step = simulator.arm(rig, protocol, "lockstep").plant.step
+            started = time.perf_counter()
+            for torque in inputs.torques:
+                step(torque, period)
+            best = min(best, (time.perf_counter() - started) / len(inputs.torques) * 1e6)
+        return best
+    finally:
+        if previous is None:
+            os.environ.pop(COMPILE_SWITCH, None)
+        else:
+            os.environ[COMPILE_SWITCH] = previous

@@ -27,6 +27,7 @@ def _rows(f: dict) -> list[tuple[str, str, str, str]]:
                      _num(f["step_share_of_cycle"][name])))
     rows.append(("plant step [us/cycle]", _num(f["plant_step_us"]), f"cycle {_num(f['plant_step_reference_us'])}",
                  _num(f["plant_step_share_of_cycle"])))
+    rows.append(("  in Python (a single run)", _num(f.get("plant_step_python_us")), "", ""))
     rows += _loop_rows(f, ("direct", "direct_acd"))
     rows.append(("floor cycle [us/cycle]", _num(f.get("floor_cycle_us")),
                  f"its plant {_num(f.get('floor_plant_us'))}", f"direct / floor {_num(f.get('direct_vs_floor'))}"))

@@ -24,6 +24,9 @@ from mus_hil.simulation import Simulator
 ALLOWED_FAILURES = 3                # workers a run may take down before it counts as failed
 SCHEDULER_TIMEOUT_S = 10.0
 CLUSTER_CLOSE_TIMEOUT_S = 30.0
+# A campaign of at least this many runs tells the simulator so (it then compiles its plant, which
+# costs ~1 s per process and saves ~8 µs per cycle).
+MANY_RUNS = 20
 CAMPAIGN_EXTRA = "dask.distributed is needed for campaigns (pip install 'mus-hil[campaign]'), or use --serial"
 
 
@@ -99,18 +102,28 @@ def run_campaign(specs: list[RunSpec], simulator: Simulator, engine: Engine, *, 
         if on_result:
             on_result(specs[i], result)
 
+    many = len(missing) >= MANY_RUNS
     if missing:
         if engine.serial:
+            if many:
+                simulator.expect_many_runs()
             for i in missing:
                 finished(i, run_case(specs[i], simulator))
         else:
-            _run_on_dask([(i, specs[i]) for i in missing], simulator, engine, finished)
+            _run_on_dask([(i, specs[i]) for i in missing], simulator, engine, finished, many)
     return CampaignRun(results=results, computed=len(missing), cached=len(specs) - len(missing),  # type: ignore[arg-type]
                        wall_time_s=time.monotonic() - started, engine=engine.describe())
 
 
+def _run_in_worker(spec: RunSpec, simulator: Simulator, many: bool) -> dict:
+    """run_case in a Dask worker, which runs a share of the campaign's cases."""
+    if many:
+        simulator.expect_many_runs()
+    return run_case(spec, simulator)
+
+
 def _run_on_dask(work: list[tuple[int, RunSpec]], simulator: Simulator, engine: Engine,
-                 finished: Callable[[int, dict], None]) -> None:
+                 finished: Callable[[int, dict], None], many: bool) -> None:
     try:
         import dask
         from distributed import as_completed
@@ -119,7 +132,7 @@ def _run_on_dask(work: list[tuple[int, RunSpec]], simulator: Simulator, engine: 
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         client, cluster = _connect(engine)
         try:
-            futures = {client.submit(run_case, spec, simulator, pure=False, key=f"run-{i}-{spec.case}-"
+            futures = {client.submit(_run_in_worker, spec, simulator, many, pure=False, key=f"run-{i}-{spec.case}-"
                                      f"{spec.controller}-{time.monotonic_ns()}"): i for i, spec in work}
             for future in as_completed(futures):
                 finished(futures[future], future.result())
