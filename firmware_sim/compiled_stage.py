@@ -16,6 +16,7 @@ NUMBA_CACHE_DIR).
 from __future__ import annotations
 
 import os
+import sys
 import types
 from collections.abc import Callable
 
@@ -46,6 +47,15 @@ def _compile() -> Callable:
         import numba
     except ModuleNotFoundError:
         return sdirk_stages_2
+    try:
+        return _compiled_with(numba)
+    except Exception as exc:        # a broken numba/llvmlite install: Python gives the same numbers
+        print(f"firmware-sim: note: the compiled plant step is unavailable ({type(exc).__name__}: "
+              f"{str(exc).splitlines()[0] if str(exc) else ''}); using Python", file=sys.stderr)
+        return sdirk_stages_2
+
+
+def _compiled_with(numba) -> Callable:
     solver = numba.njit(cache=True)(sdirk_stages_2.__globals__["solve_stage_2"])
     # The same code, calling the compiled solver (nopython code calls only compiled functions).
     step = types.FunctionType(sdirk_stages_2.__code__, {**sdirk_stages_2.__globals__, "solve_stage_2": solver},

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+import sys
 
 import pytest
 
@@ -55,6 +56,17 @@ def test_only_a_process_that_runs_many_cycles_pays_for_compiling(monkeypatch):
     assert compiled_stage.is_compiled(two_joint_stages())
     monkeypatch.setenv(compiled_stage.SWITCH, "0")
     assert two_joint_stages() is sdirk_stages_2
+
+
+def test_a_numba_that_cannot_compile_leaves_the_python_step(monkeypatch, capsys):
+    class Broken:
+        @staticmethod
+        def njit(**_):
+            raise RuntimeError("LLVM ERROR: no target")
+    monkeypatch.setitem(sys.modules, "numba", Broken)
+    assert compiled_stage._compile() is sdirk_stages_2
+    assert "compiled plant step is unavailable (RuntimeError: LLVM ERROR: no target); using Python" in \
+        capsys.readouterr().err
 
 
 def test_the_compiled_step_gives_the_python_steps_bits(compiled):
