@@ -83,6 +83,8 @@ def map_section(data: dict, command: str) -> list[str]:
     w(f"Against the event-triggered nzs-et, acd's team cost is {_span(et)} and its RMS error {_span(et_err)} "
       "over the map: the held command's cost, as in Table 1, not cooperation.")
     w("")
+    L.extend(_by_beta(data))
+    L.extend(_noise_floor(data))
     if data.get("plots"):
         w("Heatmaps (`--plots DIR`, not committed): " + ", ".join(
             f"`{p.rsplit('/', 1)[-1]}`" for p in data["plots"]) + " — β × payload per frequency and r_cross/r.")
@@ -90,6 +92,60 @@ def map_section(data: dict, command: str) -> list[str]:
     w(closing_note(data))
     w("")
     return L
+
+
+def _median(values: list[float]) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    mid = len(ordered) // 2
+    return ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+
+
+def _fmt(value: float | None, spec: str = "+.2f") -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def _by_beta(data: dict) -> list[str]:
+    """Per β (over payloads, frequencies and r_cross/r where nzs has a design): cells compared, cells
+    beyond the floor and how many of them acd wins, the median difference, the LQ prediction."""
+    L = ["**acd vs nzs by β** (cells where both completed; J = team cost; LQ: the largest J_Nash/J_team "
+         "predicted on the arm among those cells)", "",
+         "| β | cells | J beyond floor (acd better) | median ΔJ [%] | best ΔJ beyond floor [%] | "
+         "RMS beyond floor (acd better) | median ΔRMS [%] | LQ max J_Nash/J_team |",
+         "|---|---|---|---|---|---|---|---|"]
+    for beta in data["grid"]["beta"]:
+        cells = [c for c in data["cells"]
+                 if c["beta"] == beta and c["acd_vs_nzs"]["team_cost_j"]["percent"] is not None]
+        j = [c["acd_vs_nzs"]["team_cost_j"] for c in cells]
+        e = [c["acd_vs_nzs"]["rms_error"] for c in cells]
+        jb = [d for d in j if d["beyond_floor"]]
+        eb = [d for d in e if d["beyond_floor"]]
+        best = min((d["percent"] for d in jb if d["percent"] < 0), default=None)
+        ratios = [c["lq"]["ratio_arm"][1] for c in cells if c["lq"]["ratio_arm"] is not None]
+        L.append(f"| {beta:g} | {len(cells)} | {len(jb)} ({sum(d['percent'] < 0 for d in jb)}) | "
+                 f"{_fmt(_median([d['percent'] for d in j]))} | {_fmt(best)} | "
+                 f"{len(eb)} ({sum(d['percent'] < 0 for d in eb)}) | {_fmt(_median([d['percent'] for d in e]))} | "
+                 f"{_fmt(max(ratios, default=None), '.4f')} |")
+    L.append("")
+    return L
+
+
+def _noise_floor(data: dict) -> list[str]:
+    """What the floor is made of, per β: the seeds' spread against the integration's change."""
+    parts = []
+    for beta in data["grid"]["beta"]:
+        d = [c["acd_vs_nzs"]["team_cost_j"] for c in data["cells"]
+             if c["beta"] == beta and c["acd_vs_nzs"]["team_cost_j"]["percent"] is not None]
+        spread = _median([x["seed_spread"] for x in d])
+        substep = _median([x["substep_change"] for x in d if x["substep_change"] is not None])
+        parts.append(f"β = {beta:g}: seed spread {_fmt(spread, '.2f')}, integration change {_fmt(substep, '.2f')}")
+    return [f"**The noise floor's parts** (medians over cells, team cost J, percentage points): {'; '.join(parts)}. "
+            "The rig's only random sensor is the link-side torque sensor (encoders quantise, deterministically); "
+            "at β = 0 no measured torque enters the loop, so the seeds run the same trajectory and the floor there "
+            "is the integration change alone. That change is not a convergence error: a perturbation of 1e-7 rad "
+            "(4 against 20 plant steps per cycle) moves the difference as much as one of 1e-6 rad (1 against 4), "
+            "so it is the sensitivity of a 10 s learning run to any perturbation, one sample of it per cell.", ""]
 
 
 def closing_note(data: dict) -> str:
