@@ -153,8 +153,10 @@ def closing_note(data: dict) -> str:
     b = data["beyond_floor"]
     cost, err = b["team_cost_j"], b["rms_error"]
     stopped = sorted({c["cross_ratio"] for c in cells if c["controllers"]["nzs"]["stopped"]})
-    text = (f"**Closing note.** acd's team cost differs from nzs's beyond the noise floor in {cost['cells']} of "
-            f"{len(cells)} cells, lower in {cost['acd_better']}"
+    compared = sum(c["acd_vs_nzs"]["team_cost_j"]["percent"] is not None for c in cells)
+    text = (f"**Closing note.** Of the {len(cells)} cells, {compared} have acd and nzs both completed on every seed. "
+            f"acd's team cost differs from nzs's beyond the noise floor in {cost['cells']} of them, "
+            f"lower in {cost['acd_better']}"
             + (f" (at best {cost['best_percent']:+.2f} %)" if cost["best_percent"] is not None else "")
             + f"; its RMS error in {err['cells']} cells, lower in {err['acd_better']}"
             + (f" (at best {err['best_percent']:+.2f} %)" if err["best_percent"] is not None else "") + ".")
