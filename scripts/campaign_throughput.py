@@ -32,8 +32,9 @@ def machine_ceiling() -> float:
     """Throughput of two processes of arithmetic over one: what two workers can give at best here."""
     one = spin(SPIN_ITERATIONS)
     with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(spin, [1, 1])                  # both processes started and imported before the clock
         started = time.perf_counter()
-        pool.map(spin, [SPIN_ITERATIONS, SPIN_ITERATIONS])
+        pool.map(spin, [SPIN_ITERATIONS, SPIN_ITERATIONS], chunksize=1)
         two = time.perf_counter() - started
     return 2 * one / two
 

@@ -168,6 +168,14 @@ def closing_note(data: dict) -> str:
         text += (f" The largest gain is at β = {best['beta']:g}, payload ×{best['payload']:g}, "
                  f"{best['frequency_hz']:g} Hz, r_cross/r = {best['cross_ratio']:g}, where the LQ limit predicts "
                  + ("no Nash feedback" if lq is None else f"J_Nash/J_team = {lq[0]:.4f}–{lq[1]:.4f}") + ".")
+    ratios = [c["lq"]["ratio_arm"][1] for c in cells if c["lq"]["ratio_arm"] is not None]
+    floors = [c["acd_vs_nzs"]["team_cost_j"]["noise_floor"] for c in cells
+              if c["acd_vs_nzs"]["team_cost_j"]["noise_floor"] is not None]
+    if ratios and floors:
+        text += (f" The LQ limit predicts at most {100 * (max(ratios) - 1):.1f} % in team cost for the Nash "
+                 f"design over the cooperative one anywhere on the map, against a median noise floor of "
+                 f"{_median(floors):.1f} percentage points: a gain of the predicted size is below what 10 s runs "
+                 "of learning critics resolve here, and the cells beyond the floor go both ways.")
     if stopped:
         text += (" With r_cross/r = " + ", ".join(f"{x:g}" for x in stopped) + " nzs safe-stops (its critic "
                  "diverges) where the LQ best-response iteration finds no Nash feedback either: each player paying "
