@@ -86,9 +86,13 @@ def map_section(data: dict, command: str) -> list[str]:
     L.extend(_by_beta(data))
     L.extend(_noise_floor(data))
     if data.get("plots"):
-        w("Heatmaps (`--plots DIR`, not committed): " + ", ".join(
-            f"`{p.rsplit('/', 1)[-1]}`" for p in data["plots"]) + " — β × payload per frequency and r_cross/r.")
+        w("Heatmaps (`--plots DIR`; this run's copies in `docs/figures/map/`): β × payload per frequency and "
+          "r_cross/r, * beyond the noise floor.")
         w("")
+        for path in data["plots"]:
+            name = path.rsplit("/", 1)[-1]
+            w(f"![{name.removesuffix('.png').replace('_', ' ')}](figures/map/{name})")
+            w("")
     w(closing_note(data))
     w("")
     return L
