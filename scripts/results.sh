@@ -27,7 +27,7 @@ for RIG in odrive-2dof odrive-2dof-estimate; do      # joint torque: a sensor no
   "$MUS" experiment table1 --rig "mus_hil/rigs/$RIG.toml" --controllers acd,nzs,pd --json "$OUT/table1_$RIG.json"
   "$MUS" experiment table1 --rig "mus_hil/rigs/$RIG.toml" --controllers nzs-et,oracle --json "$OUT/table1_extra_$RIG.json"
 done
-# The full coupling map is a background campaign of hours (5,400 runs; resumable: runs/map-cache), so only with MAP=1.
+# The full coupling map is a background campaign of ~2 h on 2 cores (5,400 runs; resumable: runs/map-cache), so only with MAP=1.
 if [ "${MAP:-0}" = 1 ]; then
   "$MUS" experiment map --json "$OUT/map.json" --plots "$OUT/plots/map"
 fi
