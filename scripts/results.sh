@@ -30,5 +30,6 @@ done
 # The full coupling map is a background campaign of ~2 h on 2 cores (5,400 runs; resumable: runs/map-cache), so only with MAP=1.
 if [ "${MAP:-0}" = 1 ]; then
   "$MUS" experiment map --json "$OUT/map.json" --plots "$OUT/plots/map"
+  mkdir -p docs/figures/map && cp "$OUT"/plots/map/*.png docs/figures/map/   # results.md shows these
 fi
 "$PY" scripts/render_results.py "$OUT" docs/results.md
