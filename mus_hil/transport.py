@@ -161,9 +161,35 @@ def open_bus(spec: BusSpec | str, *, receive_own_messages: bool = False,
     except Exception as exc:  # backends raise OSError, CanError, ImportError, ValueError...
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BusOpenError(f"cannot open bus {spec.text!r}: {detail}") from None
+    if receive_ids is not None:
+        drain_unfiltered(bus)
     if faults is not None:
         bus = FaultInjectingBus(bus, faults)
     return bus
+
+
+def drain_unfiltered(bus: can.BusABC) -> int:
+    """Discard what a SocketCAN socket took in before its kernel filters applied: python-can binds
+    the socket first and sets the filters after, so a busy bus's foreign frames can slip in between.
+    Returns how many frames were discarded (0 where the bus has no socket)."""
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket) or sock.family != getattr(socket, "AF_CAN", None):
+        return 0
+    discarded = 0
+    timeout = sock.gettimeout()
+    sock.setblocking(False)
+    try:
+        while True:
+            try:
+                sock.recv(128)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            discarded += 1
+    finally:
+        sock.settimeout(timeout)
+    return discarded
 
 
 # SO_RCVBUFFORCE (Linux, CAP_NET_ADMIN): past net.core.rmem_max; Python's socket module lacks it.

@@ -142,3 +142,12 @@ def test_garbage_frames_are_counted_and_never_crash_the_run(rig, protocol):
     assert arm.counters["bad_dlc"] > 0 and arm.counters["unknown_id"] > 0
     # (bad frames on a node's own command id are the node's business: too many in a row fault it,
     # test_faults_node.py)
+
+
+def test_draining_what_slipped_past_the_filters_leaves_a_non_socketcan_bus_alone():
+    from mus_hil.transport import drain_unfiltered, open_bus
+    bus = open_bus("virtual:drain_check", receive_ids=[0x181])
+    try:
+        assert drain_unfiltered(bus) == 0          # no kernel socket: nothing to drain
+    finally:
+        bus.shutdown()
