@@ -168,12 +168,20 @@ def open_bus(spec: BusSpec | str, *, receive_own_messages: bool = False,
     return bus
 
 
+def _can_socket(bus: can.BusABC) -> socket.socket | None:
+    """The bus's SocketCAN socket, None where it has none."""
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket) or sock.family != getattr(socket, "AF_CAN", None):
+        return None
+    return sock
+
+
 def drain_unfiltered(bus: can.BusABC) -> int:
     """Discard what a SocketCAN socket took in before its kernel filters applied: python-can binds
     the socket first and sets the filters after, so a busy bus's foreign frames can slip in between.
     Returns how many frames were discarded (0 where the bus has no socket)."""
-    sock = getattr(bus, "socket", None)
-    if not isinstance(sock, socket.socket) or sock.family != getattr(socket, "AF_CAN", None):
+    sock = _can_socket(bus)
+    if sock is None:
         return 0
     discarded = 0
     timeout = sock.gettimeout()
@@ -182,9 +190,7 @@ def drain_unfiltered(bus: can.BusABC) -> int:
         while True:
             try:
                 sock.recv(128)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
+            except OSError:             # BlockingIOError: the queue is empty
                 break
             discarded += 1
     finally:
@@ -200,8 +206,8 @@ def enlarge_receive_buffer(bus: can.BusABC, size: int = 16 << 20) -> int | None:
     """Ask the kernel for a larger receive queue on a SocketCAN bus: a socket whose queue
     overflows loses frames silently, so a reader that may fall behind for a moment (a passive
     recorder) rides it out. Returns the queue size granted, None where the bus has no socket."""
-    sock = getattr(bus, "socket", None)
-    if not isinstance(sock, socket.socket) or sock.family != getattr(socket, "AF_CAN", None):
+    sock = _can_socket(bus)
+    if sock is None:
         return None
     for option in (_SO_RCVBUFFORCE, socket.SO_RCVBUF):     # the second is capped at rmem_max
         if option is None:

@@ -89,7 +89,6 @@ class CoupledDesignModel:
         return float(k.max())
 
 
-
 def solve_diagonal_rhs(mass: list[list[float]], diagonal: list[float]) -> list[float]:
     """X = M⁻¹ diag(d), row-major: in closed form for two joints (a numpy call on a 2 × 2 costs ten
     times the arithmetic), by LAPACK for more."""
