@@ -6,6 +6,7 @@ import ipaddress
 import socket
 import sys
 import threading
+from copy import deepcopy
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from urllib.parse import parse_qsl, urlsplit
@@ -230,9 +231,27 @@ def reported_bus_state(bus: can.BusABC) -> str | None:
         return None
 
 
+class OutgoingMessage(can.Message):
+    """A can.Message whose deep copy costs what building one does. python-can's virtual bus
+    deep-copies every message it delivers, and `copy.deepcopy` of the data bytearray goes through
+    copy's generic reduce path: 6.5 against 2.3 µs a frame (measured side by side). The copy is
+    the same: a new plain Message, every field equal, its data a bytearray of its own."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict | None) -> can.Message:
+        channel = self.channel
+        return can.Message(
+            timestamp=self.timestamp, arbitration_id=self.arbitration_id, is_extended_id=self.is_extended_id,
+            is_remote_frame=self.is_remote_frame, is_error_frame=self.is_error_frame,
+            channel=channel if channel is None or type(channel) in (str, int) else deepcopy(channel, memo),
+            dlc=self.dlc, data=bytearray(self.data), is_fd=self.is_fd, is_rx=self.is_rx,
+            bitrate_switch=self.bitrate_switch, error_state_indicator=self.error_state_indicator, check=False)
+
+
 def to_message(frame: Frame) -> can.Message:
-    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
-                       check=False)
+    return OutgoingMessage(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
+                           check=False)
 
 
 # SocketCAN error-frame class bit (linux/can/error.h): the controller went bus-off.

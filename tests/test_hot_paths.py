@@ -133,3 +133,42 @@ def test_an_own_frame_is_recognised_once_per_copy_sent_and_never_after_it_left_t
     assert (frame.arbitration_id, frame.data) not in reader._sent       # left the window, nothing below zero
     with pytest.raises(SafeStop, match="another sender"):
         reader.dispatch(frame)
+
+
+_MESSAGE_FIELDS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel",
+                   "dlc", "data", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator")
+
+
+@pytest.mark.parametrize("data", [b"", bytes(range(8)), b"\xff\x00\x7f"])
+def test_an_outgoing_message_deep_copies_to_what_python_can_copies(data):
+    import copy
+
+    import can
+
+    from mus_hil.protocol.messages import Frame
+    from mus_hil.transport import to_message
+
+    ours = to_message(Frame(0x181, data, 0.0))
+    plain = can.Message(arbitration_id=0x181, data=data, is_extended_id=False, check=False)
+    for channel in (None, "vcan0", 3):
+        ours.channel = plain.channel = channel
+        ours.timestamp = plain.timestamp = 12.5
+        copied, reference = copy.deepcopy(ours), copy.deepcopy(plain)
+        assert type(copied) is can.Message
+        assert {f: getattr(copied, f) for f in _MESSAGE_FIELDS} == {f: getattr(reference, f) for f in _MESSAGE_FIELDS}
+        assert copied.data is not ours.data and type(copied.data) is bytearray
+        copied.data[:0] = b"\x01"          # the copy's buffer is its own
+        assert bytes(ours.data) == data
+
+
+def test_python_can_s_virtual_bus_delivers_an_outgoing_message_intact():
+    import can
+
+    from mus_hil.protocol.messages import Frame
+    from mus_hil.transport import BusPort
+
+    with can.Bus(interface="virtual", channel="hot-path-copy") as a, \
+            can.Bus(interface="virtual", channel="hot-path-copy") as b:
+        BusPort(a).send(Frame(0x201, b"\x10\x20\x30", 0.0))
+        frame = BusPort(b).recv(1.0)
+    assert (frame.arbitration_id, frame.data) == (0x201, b"\x10\x20\x30")
