@@ -169,6 +169,41 @@ def test_lossless_recorder_waits_between_cycles_instead_of_dropping(tmp_path, pr
     assert stats.waits > 0
 
 
+def _cycle_record() -> CycleRecord:
+    return CycleRecord(0, 0.0, True, Measurement((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)),
+                       Reference((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)), ControlOutput((0.1, 0.2), {"u1": [0.1, 0.2]}),
+                       (0.1, 0.2))
+
+
+@pytest.mark.parametrize("lossless", [False, True])
+def test_a_wall_clock_recorder_ships_after_every_second_cycle_not_on_its_timer(tmp_path, protocol, lossless):
+    """Realtime: the shipper works in the slack after a cycle's commands, not when its timer falls
+    (which may be a SYNC). Simulated time keeps the timer: there the loop has no slack."""
+    recorder = Recorder.open(tmp_path / "paced.mcap", protocol.source.text, lossless=lossless, ship_interval=30.0)
+    shipped = []
+    ship = recorder._ship
+    recorder._ship = lambda batch: (shipped.append(len(batch)), ship(batch))
+    try:
+        time.sleep(0.2)                    # the shipper is waiting on its (long) timer
+        frames = cycle_frames(protocol, 2)
+        recorder.on_frame(*frames[0][1:], frames[0][0] / 1e9)
+        recorder.on_cycle(_cycle_record())
+        time.sleep(0.3)
+        assert shipped == []               # one cycle: not yet
+        recorder.on_cycle(_cycle_record())
+        deadline = time.monotonic() + 10
+        while not shipped and time.monotonic() < deadline and not lossless:
+            time.sleep(0.01)
+        if lossless:
+            time.sleep(0.3)
+            assert shipped == []
+        else:
+            assert shipped == [3]          # the frame and both cycles, at the second cycle's end
+    finally:
+        stats = recorder.close()
+    assert (stats.frames, stats.cycles, stats.dropped) == (1, 2, 0)
+
+
 def test_writer_process_failure_is_reported_not_raised(tmp_path, protocol):
     recorder = record(tmp_path / "fail.mcap", protocol, cycle_frames(protocol, 5))
     time.sleep(0.1)

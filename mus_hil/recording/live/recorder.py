@@ -1,10 +1,17 @@
 """The recorder: a FrameTap and SessionObserver that never blocks a realtime control loop.
 
 The control thread only appends small tuples to a bounded deque (one C call under the GIL, no
-lock: a `queue.Queue` put and get cost ~3 µs of the control process a frame). A shipper thread wakes
-every `ship_interval`, drains the queue and hands the batch to the log-writer process
-(`log_process`), which does the decoding, JSON and MCAP work on its own interpreter and flushes
-a complete chunk every `flush_interval`, so a killed run loses at most that much.
+lock: a `queue.Queue` put and get cost ~3 µs of the control process a frame). A shipper thread
+drains the queue and hands the batch to the log-writer process (`log_process`), which does the
+decoding, JSON and MCAP work on its own interpreter and flushes a complete chunk every
+`flush_interval`, so a killed run loses at most that much.
+
+When the shipper works matters in a realtime run: it shares the control loop's interpreter, and
+what it does under the GIL (building cycle payloads, pickling) the loop waits for. Woken by a
+timer it lands anywhere in the period, a SYNC included (a 20 ms batch held the GIL ~0.7 ms);
+so in wall-clock runs the end of every SHIP_EVERY_CYCLES-th cycle wakes it: it ships a small
+batch in the slack after the commands, before the next SYNC. The timer (`ship_interval`) stays
+for runs without cycles (passive recording) and as the fallback.
 
 A full queue drops the item and counts it; drops are logged as events and in the end record.
 Frames are never waited for: they are put from inside the cycle, where the session's feedback
@@ -39,6 +46,9 @@ from mus_hil.recording.live.log_sink import CYCLE, DROPS, EVENT, FRAME, RAW
 DEFAULT_QUEUE_SIZE = 65536
 DEFAULT_FLUSH_INTERVAL = 1.0      # s: the most a SIGKILL can lose -- assumption
 SHIP_INTERVAL = 0.02              # s: the shipper wakes 50 times a second, not once per frame
+# Wall-clock runs: the shipper wakes after every 2nd cycle (~22 items of a 2-joint run, ~0.1 ms of
+# its work in the slack of the period) -- assumption, measured on the reference machine.
+SHIP_EVERY_CYCLES = 2
 MAX_BATCH = 1024                  # items per message to the writer: each pickle holds the GIL < ~1 ms
 # s: the longest a lossless run waits between two cycles; well under the simulated firmware's
 # 1 s idle watchdog, which a longer stall of the loop would trip.
@@ -76,12 +86,15 @@ class Recorder:
     """Records one run or one bus into one MCAP file. Use `Recorder.open(...)`, then `close()`."""
 
     def __init__(self, process: subprocess.Popen, path: str, *, queue_size: int, lossless: bool,
-                 ship_interval: float, clock: Callable[[], float], live_url: str | None = None) -> None:
+                 ship_interval: float, clock: Callable[[], float], live_url: str | None = None,
+                 ship_every_cycles: int = SHIP_EVERY_CYCLES) -> None:
         self.process = process
         self.path = path
         self.live_url = live_url          # where the live view serves (None: no live view)
         self.lossless = lossless
         self.ship_interval = ship_interval
+        self.ship_every_cycles = max(1, ship_every_cycles)
+        self._cycles_unshipped = 0
         self.clock = clock
         self.stats = RecordingStats(path=path)
         self.accepted = 0                 # items queued (each will be written unless the writer fails)
@@ -166,6 +179,11 @@ class Recorder:
         self._put((CYCLE, stamp, record, snapshot(record.output.internals)))
         if self.lossless:
             self._let_the_writer_catch_up()
+            return
+        self._cycles_unshipped += 1
+        if self._cycles_unshipped >= self.ship_every_cycles:     # the slack before the next SYNC
+            self._cycles_unshipped = 0
+            self._wake.set()
 
     def on_event(self, kind: str, message: str) -> None:
         stamp = self._last_time if self._last_time is not None else self.clock()
@@ -177,6 +195,8 @@ class Recorder:
         while True:
             if not backlog:
                 self._wake.wait(self.ship_interval)
+                if not self._closed:
+                    self._wake.clear()
             batch, stop = self._drain()
             if batch:
                 self._ship(batch)
