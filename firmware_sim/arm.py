@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from firmware_sim.arm_plant import MIN_STEP_S, ArmPlant
+from firmware_sim.controller_silence import ControllerSilence
 from firmware_sim.faults import Fault
 from firmware_sim.module import JointModule
 from firmware_sim.module_objects import SDO_REQUEST, ModuleObjects
@@ -77,10 +78,10 @@ class ArmSimulator:
         self._status_every = max(1, round(rig.firmware.status_period / self.period))
         self._last_sample_time: float | None = None
         self._last_heartbeat: float | None = None
-        self._last_controller_frame: float | None = None
         self._sync = SyncTracker()
         self._sync_counter = 0
         self.counters: Counter[str] = Counter()
+        self.silence = ControllerSilence(mode, self.period, rig.firmware.idle_watchdog, self.counters)
         self.on_emcy: Callable[[Emcy], None] | None = None   # e.g. the CLI's fault log
         self.on_foreign: Callable[[Frame], None] | None = None   # another sender on a module's ids
         self._sync_id = protocol.sync(1).arbitration_id
@@ -118,14 +119,14 @@ class ArmSimulator:
         if self._realtime and kind in _FROM_CONTROLLER:
             self._integrate_to_wall(now)
         if kind is Sync:
-            self._last_controller_frame = now
+            self.silence.heard(now)
             return self._on_sync(message.counter)
         if kind is JointCommand:
-            self._last_controller_frame = now
+            self.silence.heard(now)
             emcys = self.modules[message.node_id].on_command(message, self.sim_time)
             return self._emcy_frames(emcys) if emcys else []
         if kind is Nmt:
-            self._last_controller_frame = now
+            self.silence.heard(now)
             return self._on_nmt(message, now)
         node_id = getattr(message, "node_id", None)
         if node_id in self.modules:
@@ -174,7 +175,7 @@ class ArmSimulator:
         self.counters["sync_without_counter"] += 1
         if self.mode == "realtime":
             self._integrate_to_wall(now)
-        self._last_controller_frame = now
+        self.silence.heard(now)
         self._sync_counter = self._sync_counter % SYNC_COUNTER_MAX + 1
         if self.mode == "lockstep":
             self._integrate(self.period)
@@ -217,18 +218,16 @@ class ArmSimulator:
     def tick(self, now: float) -> list[Frame]:
         """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
         out: list[Frame] = []
-        if self.mode == "realtime" and self._last_controller_frame is not None \
-                and now - self._last_controller_frame > 2 * self.period:
+        if self.silence.late(now):
             # The controller is late or dead: the arm keeps moving under the last command, and the
             # command watchdog and the limits must see it (else a dead controller's torque stays).
             self._integrate_to_wall(now)
             out += self._supervise()
-        if self.mode == "lockstep" and self._last_controller_frame is not None \
-                and now - self._last_controller_frame > self.rig.firmware.idle_watchdog:
+        idle = self.silence.idle(now)
+        if idle is not None:
             for module in self.modules.values():
                 if module.enabled and module.last_command_time is not None:
-                    out += self._emcy_frames(module.raise_fault(
-                        Fault.IDLE_WATCHDOG, round((now - self._last_controller_frame) * 1e3)))
+                    out += self._emcy_frames(module.raise_fault(Fault.IDLE_WATCHDOG, round(idle * 1e3)))
         if self._last_heartbeat is None or now - self._last_heartbeat >= self.rig.firmware.heartbeat_period:
             self._last_heartbeat = now
             quiet = self._quiet_until
@@ -239,9 +238,7 @@ class ArmSimulator:
     def excuse_stall(self, seconds: float) -> None:
         """The simulator itself was not running for `seconds` (VM, CPU starvation). Lockstep: that
         silence is not the controller's, so the idle watchdog does not count it."""
-        if self.mode == "lockstep" and self._last_controller_frame is not None:
-            self._last_controller_frame += seconds
-            self.counters["stalls_excused"] += 1
+        self.silence.excuse(seconds)
 
     @property
     def sim_time(self) -> float:

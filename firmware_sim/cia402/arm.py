@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 from firmware_sim.arm_plant import ArmPlant
 from firmware_sim.cia402.drive_node import DriveNode
+from firmware_sim.controller_silence import ControllerSilence
 from firmware_sim.faults import EMCY_CODES, Fault
 from mus_hil.drives.cia402.config import cia402_config
 from mus_hil.drives.cia402.configure import default_eds_path
@@ -56,7 +57,7 @@ class Cia402Arm:
         self.counters: Counter[str] = Counter()
         self._sync = SyncTracker()
         self._next_heartbeat: dict[int, float] = {}
-        self._last_controller_frame: float | None = None
+        self.silence = ControllerSilence(mode, self.period, rig.firmware.idle_watchdog, self.counters)
         self._last_sample_time: float | None = None
         self.on_emcy: Callable[[Emcy], None] | None = None
         self.on_foreign: Callable[[Frame], None] | None = None
@@ -93,7 +94,7 @@ class Cia402Arm:
         base, node = arbitration_id & ~0x7F, arbitration_id & 0x7F
         drive = self._by_node.get(node)
         if drive is not None and base == 0x600:
-            self._last_controller_frame = now
+            self.silence.heard(now)
             if len(data) != 8:
                 self.counters["bad_dlc"] += 1
                 return []
@@ -102,7 +103,7 @@ class Cia402Arm:
             self._sense(self.drives.index(drive))         # an SDO read sees the joint as it is now
             return self._emcys(drive.od.request(data))
         if drive is not None and arbitration_id == drive.rpdo_id():
-            self._last_controller_frame = now
+            self.silence.heard(now)
             if self.mode == "realtime":
                 self._integrate_to_wall(now)
             return self._emcys(drive.on_rpdo(data, self.sim_time))
@@ -118,7 +119,7 @@ class Cia402Arm:
         if len(data) != 2:
             self.counters["bad_dlc"] += 1
             return []
-        self._last_controller_frame = now
+        self.silence.heard(now)
         if self.mode == "realtime":
             self._integrate_to_wall(now)
         command, target = data[0], data[1]
@@ -144,7 +145,7 @@ class Cia402Arm:
         periods = self._sync.accept(data[0]) if data else 1     # without a counter: every SYNC is new
         if periods == 0:
             return []
-        self._last_controller_frame = now
+        self.silence.heard(now)
         if self.mode == "lockstep":
             for _ in range(periods):
                 self._integrate(self.period)
@@ -156,12 +157,10 @@ class Cia402Arm:
     # ---- time ------------------------------------------------------------------------------------
     def tick(self, now: float) -> list[Frame]:
         out: list[Frame] = []
-        if self.mode == "realtime" and self._last_controller_frame is not None \
-                and now - self._last_controller_frame > 2 * self.period:
+        if self.silence.late(now):
             self._integrate_to_wall(now)
             out += self._supervise()
-        if self.mode == "lockstep" and self._last_controller_frame is not None \
-                and now - self._last_controller_frame > self.rig.firmware.idle_watchdog:
+        if self.silence.idle(now) is not None:
             for drive in self.drives:
                 if drive.torque_active and drive.last_command_time is not None:
                     out += self._emcys(drive.raise_fault(Fault.IDLE_WATCHDOG))
@@ -177,9 +176,7 @@ class Cia402Arm:
         return out
 
     def excuse_stall(self, seconds: float) -> None:
-        if self.mode == "lockstep" and self._last_controller_frame is not None:
-            self._last_controller_frame += seconds
-            self.counters["stalls_excused"] += 1
+        self.silence.excuse(seconds)
 
     def _torques(self) -> tuple[list[float], list[bool]]:
         return [d.applied_torque() for d in self.drives], [not d.torque_active for d in self.drives]

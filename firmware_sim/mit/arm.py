@@ -22,6 +22,7 @@ from collections import Counter
 from collections.abc import Callable
 
 from firmware_sim.arm_plant import ArmPlant
+from firmware_sim.controller_silence import ControllerSilence
 from firmware_sim.mit.actuator import MitActuator
 from mus_hil.drives.mit.codec import SPECIAL_FRAMES, firmware_reply
 from mus_hil.drives.mit.settings import mit_settings
@@ -53,7 +54,7 @@ class MitArm:
         self.on_foreign: Callable[[Frame], None] | None = None
         self._round: set[int] = set()
         self._previous: tuple[int, bytes] | None = None
-        self._last_controller_frame: float | None = None
+        self.silence = ControllerSilence(mode, self.period, rig.firmware.idle_watchdog, self.counters)
 
     @property
     def sim_time(self) -> float:
@@ -87,7 +88,7 @@ class MitArm:
         duplicate, self._previous = key == self._previous, key
         command = len(frame.data) == 8 and frame.data not in SPECIAL_FRAMES
         if self.mode == "realtime":
-            self._last_controller_frame = now
+            self.silence.heard(now)
             self._integrate_to_wall(now)
         elif command and i in self._round and not duplicate:
             self._advance()
@@ -143,8 +144,7 @@ class MitArm:
 
     def tick(self, now: float) -> list[Frame]:
         """Realtime: a silent controller leaves the arm under its last command, on the wall clock."""
-        if self.mode == "realtime" and self._last_controller_frame is not None \
-                and now - self._last_controller_frame > 2 * self.period:
+        if self.silence.late(now):
             self._integrate_to_wall(now)
         return []
 

@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from firmware_sim.arm_plant import ArmPlant
+from firmware_sim.controller_silence import ControllerSilence
 from firmware_sim.odrive.axis import Axis
 from firmware_sim.odrive.sensor_node import SensorNode
 from mus_hil.drives.odrive import codec
@@ -64,7 +65,7 @@ class OdriveArm:
         self._last_heartbeat: float | None = None             # on the sample clock (simulated time)
         self._last_wall_heartbeat: float | None = None
         self._last_sensor: float | None = None
-        self._last_controller_frame: float | None = None
+        self.silence = ControllerSilence(mode, self.period, rig.firmware.idle_watchdog, self.counters)
         self._sampled_at: list[float | None] = [None] * len(self.nodes)
         self._schedule: list[tuple[float, Callable[[], None]]] = []
         self.deaf: set[int] = set()         # fault injection: axes that hear nothing
@@ -114,7 +115,7 @@ class OdriveArm:
             self.counters["deaf_dropped"] += 1
             return []
         axis = self.axes[i]
-        self._last_controller_frame = now
+        self.silence.heard(now)
         out: list[Frame] = []
         if self.mode == "realtime":
             self._integrate_to_wall(now)
@@ -210,7 +211,7 @@ class OdriveArm:
                 self._read_torques()
                 self.cycles += 1
                 out += self.sensor.frames(self._torque_readings)
-        elif self._last_controller_frame is not None and now - self._last_controller_frame > firmware.idle_watchdog:
+        elif self.silence.idle(now) is not None:
             for axis in self.axes:
                 if axis.closed_loop:
                     out += self._disarm(axis, AxisError.WATCHDOG_TIMER_EXPIRED)
@@ -220,9 +221,7 @@ class OdriveArm:
         return out
 
     def excuse_stall(self, seconds: float) -> None:
-        if self.mode == "lockstep" and self._last_controller_frame is not None:
-            self._last_controller_frame += seconds
-            self.counters["stalls_excused"] += 1
+        self.silence.excuse(seconds)
 
     def _integrate_to_wall(self, now: float) -> None:
         self.physics.integrate_to_wall(now, self._torques(), self._locked())
