@@ -67,6 +67,8 @@ class ArmSimulator:
         self._realtime = mode == "realtime"
         self.overrides = overrides
         self.period = rig.cycle_period
+        self._command_delay = overrides.command_delay_s if mode == "lockstep" else 0.0
+        self._held: tuple[list[float], list[bool]] | None = None     # the previous period's command
         self.physics = ArmPlant(rig, overrides)
         self.plant = self.physics.plant
         self.modules = {m.node_id: JointModule(m.node_id, m.limits, rig.firmware) for m in rig.modules}
@@ -251,7 +253,16 @@ class ArmSimulator:
 
     def _integrate(self, dt: float) -> None:
         modules = self._modules
-        self.physics.integrate(dt, [m.applied_torque() for m in modules], [not m.torque_active for m in modules])
+        torques, locked = [m.applied_torque() for m in modules], [not m.torque_active for m in modules]
+        delay = self._command_delay
+        if delay:
+            # The command of this period takes effect `delay` after its SYNC; the one before acts until then.
+            held = self._held or (torques, locked)
+            self.physics.integrate(delay, *held)
+            self.physics.integrate(dt - delay, torques, locked)
+            self._held = (torques, locked)
+            return
+        self.physics.integrate(dt, torques, locked)
 
     # ---- sensing -----------------------------------------------------------------------------
     def _supervise(self) -> list[Frame]:

@@ -48,9 +48,18 @@ def make_arm(rig: RigConfig, protocol: Protocol, mode: str = "lockstep",
     if factory is None:
         raise ConfigError(f"no simulated modules for drive family {rig.drive_family!r}; "
                           f"simulated: {', '.join(sorted(_FAMILIES))}")
+    overrides = overrides or SimOverrides()
+    delay = overrides.command_delay_s
+    if delay:
+        if rig.drive_family != "mus_joint" or mode != "lockstep":
+            raise ConfigError("a command delay is simulated in lockstep on the mus_joint modules only "
+                              f"(here: {rig.drive_family}, {mode}); a realtime run has its own latency")
+        if not 0.0 < delay < rig.cycle_period:
+            raise ConfigError(f"command delay {delay:g} s: must be between 0 and the cycle period "
+                              f"({rig.cycle_period:g} s)")
     if mode == "realtime":
         prefer_compiled()           # the plant answers the wall clock: compiled, before the run starts
-    return factory(rig, protocol, mode, overrides or SimOverrides())
+    return factory(rig, protocol, mode, overrides)
 
 
 def _mus_joint(rig: RigConfig, protocol: Protocol, mode: str, overrides: SimOverrides) -> EmulatedArm:

@@ -27,6 +27,9 @@ class SimOverrides:
     torque_noise_scale: float = 1.0
     external_torque: Callable[[float], Sequence[float]] | None = None   # joint side, N·m, vs sim time
     substeps: int | None = None                 # plant integration steps per cycle (None: the plant's default)
+    # Lockstep: each command takes effect this long after its SYNC (the previous one acts until then),
+    # as a realtime loop's SYNC -> command latency makes it; 0: at the SYNC, the lockstep semantics.
+    command_delay_s: float = 0.0
 
 
 # Environment switch of a simulator's compiled code: "1" always where it can, "0" never, unset: where
