@@ -6,8 +6,8 @@ import ipaddress
 import socket
 import sys
 import threading
-from copy import deepcopy
 from collections.abc import Iterable
+from copy import deepcopy
 from dataclasses import dataclass, field
 from urllib.parse import parse_qsl, urlsplit
 

@@ -86,14 +86,12 @@ class Recorder:
     """Records one run or one bus into one MCAP file. Use `Recorder.open(...)`, then `close()`."""
 
     def __init__(self, process: subprocess.Popen, path: str, *, queue_size: int, lossless: bool,
-                 ship_interval: float, clock: Callable[[], float], live_url: str | None = None,
-                 ship_every_cycles: int = SHIP_EVERY_CYCLES) -> None:
+                 ship_interval: float, clock: Callable[[], float], live_url: str | None = None) -> None:
         self.process = process
         self.path = path
         self.live_url = live_url          # where the live view serves (None: no live view)
         self.lossless = lossless
         self.ship_interval = ship_interval
-        self.ship_every_cycles = max(1, ship_every_cycles)
         self._cycles_unshipped = 0
         self.clock = clock
         self.stats = RecordingStats(path=path)
@@ -181,7 +179,7 @@ class Recorder:
             self._let_the_writer_catch_up()
             return
         self._cycles_unshipped += 1
-        if self._cycles_unshipped >= self.ship_every_cycles:     # the slack before the next SYNC
+        if self._cycles_unshipped >= SHIP_EVERY_CYCLES:     # the slack before the next SYNC
             self._cycles_unshipped = 0
             self._wake.set()
 
@@ -195,8 +193,7 @@ class Recorder:
         while True:
             if not backlog:
                 self._wake.wait(self.ship_interval)
-                if not self._closed:
-                    self._wake.clear()
+                self._wake.clear()      # close() queues its stop before it sets: the drain finds it
             batch, stop = self._drain()
             if batch:
                 self._ship(batch)
