@@ -65,6 +65,10 @@ class ArmSimulator:
         self.protocol = protocol
         self.mode = mode
         self._realtime = mode == "realtime"
+        # Realtime: the SYNC's answer is the synchronous PDOs alone; the tick and the periodic
+        # status wait until the controller has had them (see `_take_after_answer`).
+        self.tick_waits_for_answer = self._realtime
+        self._status_after_answer = False
         self.overrides = overrides
         self.period = rig.cycle_period
         self._command_delay = overrides.command_delay_s if mode == "lockstep" else 0.0
@@ -126,7 +130,10 @@ class ArmSimulator:
         if kind is JointCommand:
             self.silence.heard(now)
             emcys = self.modules[message.node_id].on_command(message, self.sim_time)
-            return self._emcy_frames(emcys) if emcys else []
+            out = self._emcy_frames(emcys) if emcys else []
+            if self._status_after_answer:
+                out += self._take_after_answer()
+            return out
         if kind is Nmt:
             self.silence.heard(now)
             return self._on_nmt(message, now)
@@ -219,7 +226,7 @@ class ArmSimulator:
     # ---- time --------------------------------------------------------------------------------
     def tick(self, now: float) -> list[Frame]:
         """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
-        out: list[Frame] = []
+        out = self._take_after_answer() if self._status_after_answer else []
         if self.silence.late(now):
             # The controller is late or dead: the arm keeps moving under the last command, and the
             # command watchdog and the limits must see it (else a dead controller's torque stays).
@@ -296,8 +303,21 @@ class ArmSimulator:
             out.append(encode(node_id, _clamp(position, _POSITION_RANGE), _clamp(velocity, _VELOCITY_RANGE),
                               _clamp(sensor.read(tau), _TORQUE_RANGE), counter, module.status_bits()))
         if self.cycles % self._status_every == 0:
-            out += [self._status_frame(i, n) for i, n in enumerate(self._order)]
+            if self._realtime:
+                self._status_after_answer = True
+            else:
+                out += self._status_frames()
         return out
+
+    def _status_frames(self) -> list[Frame]:
+        return [self._status_frame(i, n) for i, n in enumerate(self._order)]
+
+    def _take_after_answer(self) -> list[Frame]:
+        """Realtime: the periodic status due at the last SYNC, sent once the controller has its
+        samples (with the period's first command, or at the next tick when no command comes), so
+        that the frames it must answer are not queued behind frames it need not."""
+        self._status_after_answer = False
+        return self._status_frames()
 
     def _status_frame(self, index: int, node_id: int) -> Frame:
         module = self.modules[node_id]

@@ -24,6 +24,10 @@ class EmulatedArm(Interface):
     sim_time: float
     on_emcy: Callable[..., None] | None      # a fault the modules report (printed by firmware-sim)
     on_foreign: Callable[[Frame], None] | None   # another sender on a module's own id
+    # Optional (default False): right after the arm answered a frame, the runner lets the answer's
+    # receiver run before the arm's tick (at most one tick interval later), so the answer's latency
+    # holds no housekeeping.
+    tick_waits_for_answer: bool
 
     def boot(self, now: float) -> list[Frame]: ...
     def handle(self, frame: Frame, now: float) -> list[Frame]: ...

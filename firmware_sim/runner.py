@@ -32,6 +32,7 @@ class SimRunner:
         try:
             self._send(self.arm.boot(self.clock()))
             next_tick = self.clock()
+            waits = getattr(self.arm, "tick_waits_for_answer", False)
             while not self.stop_event.is_set():
                 asked = self.clock()
                 frame = self.port.recv(self.tick_interval)
@@ -40,7 +41,10 @@ class SimRunner:
                     self.arm.excuse_stall(now - asked - self.tick_interval)
                 if frame is not None:
                     self.frames_in += 1
-                    self._send(self.arm.handle(frame, self._event_time(frame, now)))
+                    answer = self.arm.handle(frame, self._event_time(frame, now))
+                    self._send(answer)
+                    if answer and waits and now < next_tick + self.tick_interval:
+                        continue        # the receiver of the answer runs first; the tick at the next wake-up
                 if now >= next_tick:
                     self._send(self.arm.tick(now))
                     next_tick = now + self.tick_interval

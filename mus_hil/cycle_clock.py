@@ -48,6 +48,8 @@ class DriftFreeTimer:
         self.sleep = sleep
         self.spin = spin
         self.late_limit = period / 2 if late_limit is None else late_limit
+        # Called once a slot, in the spin before it is due: work that must not fall into the cycle.
+        self.before_due: Callable[[], None] | None = None
         self._origin = 0.0
         self._next = 0
         self._started = False
@@ -93,6 +95,8 @@ class DriftFreeTimer:
         remaining = due - self.clock() - self.spin
         if remaining > 0:
             self.sleep(remaining)
+        if self.before_due is not None and self.spin > 0 and self.clock() < due:
+            self.before_due()
         if self.spin > 0:
             while self.clock() < due:
                 pass

@@ -176,6 +176,23 @@ class FrameReader:
             self.counters["ignored"] += 1      # our own frames echoed by some buses, and the like
         return None
 
+    def act_on_waiting(self) -> None:
+        """Between two cycles: act on the frames already received up to the first of a node's
+        samples (status reports, heartbeats, EMCY), so that the next trigger's window holds its
+        answers and not these. The order is kept: a sample, a link notice and whatever follows
+        them wait for the gather. A fault among them stops the run here, before the trigger."""
+        if self._backlog:
+            return
+        recv, answer_node = self.port.recv, self.drive.answer_node
+        while True:
+            frame = recv(0.0)
+            if frame is None:
+                return
+            if frame[0] < 0 or answer_node(frame) is not None:
+                self._backlog.append(frame)
+                return
+            self.dispatch(frame)
+
     def wait_for(self, done: Callable[[], bool], timeout: float, message: Callable[[], str],
                  check_stop: Callable[[], None]) -> None:
         """Read and act on frames until `done()`; SafeStop(message()) after `timeout`."""

@@ -194,6 +194,7 @@ class ControllerSession:
             return PeriodicTrigger(self.port, self.drive, self.reader, self.period, self.wall, epoch_clock,
                                    self.counters)
         timer = DriftFreeTimer(self.period, self.wall, sleep, spin=self.rig.realtime.spin)
+        timer.before_due = self.reader.act_on_waiting
         return TimerTrigger(self._send, self.drive, self.wall, timer, epoch_clock)
 
     # ---- public ------------------------------------------------------------------------
