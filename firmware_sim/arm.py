@@ -69,6 +69,9 @@ class ArmSimulator:
         # status wait until the controller has had them (see `_take_after_answer`).
         self.tick_waits_for_answer = self._realtime
         self._status_after_answer = False
+        self._commands_awaited = 0          # this period's commands not yet received
+        self._answered_at = 0.0             # when the last SYNC was answered (its event time)
+        self._status_due_at = 0.0           # the SYNC whose status waits
         self.overrides = overrides
         self.period = rig.cycle_period
         self._command_delay = overrides.command_delay_s if mode == "lockstep" else 0.0
@@ -126,12 +129,14 @@ class ArmSimulator:
             self._integrate_to_wall(now)
         if kind is Sync:
             self.silence.heard(now)
+            self._answered_at = now
             return self._on_sync(message.counter)
         if kind is JointCommand:
             self.silence.heard(now)
             emcys = self.modules[message.node_id].on_command(message, self.sim_time)
             out = self._emcy_frames(emcys) if emcys else []
-            if self._status_after_answer:
+            self._commands_awaited -= 1
+            if self._status_after_answer and self._commands_awaited <= 0:
                 out += self._take_after_answer()
             return out
         if kind is Nmt:
@@ -182,6 +187,7 @@ class ArmSimulator:
         """A SYNC without a counter byte: always a new cycle of one period; the JointState counter
         then runs on by one (the modules' own count)."""
         self.counters["sync_without_counter"] += 1
+        self._answered_at = now
         if self.mode == "realtime":
             self._integrate_to_wall(now)
         self.silence.heard(now)
@@ -226,7 +232,8 @@ class ArmSimulator:
     # ---- time --------------------------------------------------------------------------------
     def tick(self, now: float) -> list[Frame]:
         """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
-        out = self._take_after_answer() if self._status_after_answer else []
+        out = self._take_after_answer() if self._status_after_answer and \
+            now - self._status_due_at >= self.period / 2 else []
         if self.silence.late(now):
             # The controller is late or dead: the arm keeps moving under the last command, and the
             # command watchdog and the limits must see it (else a dead controller's torque stays).
@@ -305,6 +312,8 @@ class ArmSimulator:
         if self.cycles % self._status_every == 0:
             if self._realtime:
                 self._status_after_answer = True
+                self._commands_awaited = len(self._modules)
+                self._status_due_at = self._answered_at
             else:
                 out += self._status_frames()
         return out
@@ -313,9 +322,10 @@ class ArmSimulator:
         return [self._status_frame(i, n) for i, n in enumerate(self._order)]
 
     def _take_after_answer(self) -> list[Frame]:
-        """Realtime: the periodic status due at the last SYNC, sent once the controller has its
-        samples (with the period's first command, or at the next tick when no command comes), so
-        that the frames it must answer are not queued behind frames it need not."""
+        """Realtime: the periodic status due at the last SYNC, sent once the controller is done
+        with the cycle (with the period's last command, or at a tick half a period after the SYNC
+        when the commands do not all come), so that the frames it must answer and send are not
+        queued behind frames it need not."""
         self._status_after_answer = False
         return self._status_frames()
 

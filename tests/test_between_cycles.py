@@ -40,23 +40,28 @@ def answers_to_syncs(arm, protocol, count: int) -> list[list]:
     return [arm.handle(protocol.sync(k), k * 1e-3) for k in range(1, count + 1)]
 
 
-def test_a_realtime_sync_answer_is_the_samples_and_the_status_follows_the_first_command(rig, protocol):
+def test_a_realtime_sync_answer_is_the_samples_and_the_status_follows_the_last_command(rig, protocol):
     assert rig.firmware.status_period == pytest.approx(STATUS_EVERY * rig.cycle_period)
     arm = started(rig, protocol, "realtime")
     answers = answers_to_syncs(arm, protocol, STATUS_EVERY)
     assert all(kinds(protocol, a) == ["JointState", "JointState"] for a in answers)
     now = STATUS_EVERY * 1e-3 + 2e-4
-    after_first = arm.handle(protocol.command(1, 0.0, CommandMode.IDLE, 1), now)
-    status = [protocol.decode(f.arbitration_id, f.data) for f in after_first]
+    assert arm.handle(protocol.command(1, 0.0, CommandMode.IDLE, 1), now) == []
+    assert arm.tick(now) == []                 # a tick between the commands leaves it too
+    after_last = arm.handle(protocol.command(2, 0.0, CommandMode.IDLE, 1), now)
+    status = [protocol.decode(f.arbitration_id, f.data) for f in after_last]
     assert [type(s) for s in status] == [JointStatus, JointStatus] and [s.node_id for s in status] == [1, 2]
-    assert arm.handle(protocol.command(2, 0.0, CommandMode.IDLE, 1), now) == []     # sent once
+    assert arm.handle(protocol.command(1, 0.0, CommandMode.IDLE, 2), now) == []     # sent once
 
 
-def test_without_a_command_the_status_goes_at_the_next_tick(rig, protocol):
+def test_without_the_commands_the_status_goes_at_a_tick_half_a_period_after_the_sync(rig, protocol):
     arm = started(rig, protocol, "realtime")
     answers_to_syncs(arm, protocol, STATUS_EVERY)
-    assert "JointStatus" in kinds(protocol, arm.tick(STATUS_EVERY * 1e-3 + 5e-4))
-    assert "JointStatus" not in kinds(protocol, arm.tick(STATUS_EVERY * 1e-3 + 6e-4))
+    synced = STATUS_EVERY * 1e-3
+    arm.handle(protocol.command(1, 0.0, CommandMode.IDLE, 1), synced + 1e-4)      # node 2's is lost
+    assert "JointStatus" not in kinds(protocol, arm.tick(synced + 4e-4))
+    assert "JointStatus" in kinds(protocol, arm.tick(synced + 5e-4))
+    assert "JointStatus" not in kinds(protocol, arm.tick(synced + 6e-4))
 
 
 def test_lockstep_keeps_the_status_in_the_sync_answer(rig, protocol):
@@ -194,3 +199,16 @@ def test_the_timer_calls_its_before_due_hook_in_the_spin_only():
     unspun.start()
     unspun.next_slot()
     assert -1.0 not in seen         # without a spin there is no time before the SYNC to use
+
+
+def test_before_enabling_with_syncs_alone_the_status_still_goes_out(rig, protocol):
+    """Start-up: SYNCs and no commands, each tick right after a SYNC's answer (the runner's
+    overdue tick): the start-up checks need every node's status within a period or two."""
+    arm = ArmSimulator(rig, protocol, mode="realtime")
+    arm.boot(0.0)
+    sent = []
+    for k in range(1, 3 * STATUS_EVERY + 2):       # the third status goes at the SYNC after its own
+        now = k * 1e-3
+        sent += kinds(protocol, arm.handle(protocol.sync(k), now))
+        sent += kinds(protocol, arm.tick(now))
+    assert sent.count("JointStatus") == 3 * 2
