@@ -63,3 +63,35 @@ def test_a_command_delay_is_refused_where_it_is_not_simulated(rig_and_protocol, 
         rig = load_rig(Path(__file__).resolve().parents[1] / "mus_hil" / "rigs" / f"{family}-2dof.toml")
     with pytest.raises(ConfigError, match="command delay"):
         make_arm(rig, protocol, mode, SimOverrides(command_delay_s=delay))
+
+
+def _sweep_script():
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "scripts" / "delay_margin_sweep.py"
+    spec = importlib.util.spec_from_file_location("delay_margin_sweep", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_margin_sweep_bisects_to_the_last_delay_that_completes(rig_and_protocol, monkeypatch):
+    from types import SimpleNamespace
+    sweep = _sweep_script()
+    asked = []
+
+    def fake_run(rig, protocol, law, fraction, duration):
+        asked.append(fraction)
+        return SimpleNamespace(completed=fraction < 0.3, reason=f"stopped at {fraction}")
+    monkeypatch.setattr(sweep, "run", fake_run)
+    ok, result, bad, reason = sweep.margin(*rig_and_protocol, "acd", 1.0, 0.02)
+    assert ok < 0.3 <= bad and bad - ok <= 0.02 and result.completed and reason == f"stopped at {bad}"
+    assert asked[:2] == [0.0, 0.99] and len(asked) <= 9
+
+
+def test_the_margin_sweep_sets_one_controller_key(rig_and_protocol):
+    sweep = _sweep_script()
+    rig, _ = rig_and_protocol
+    changed = sweep.with_setting(rig, "acd", "filter_lambda", sweep.parse_value("100:100"))
+    assert changed.controller["acd"]["filter_lambda"] == [100.0, 100.0]
+    assert rig.controller["acd"]["filter_lambda"] == [200.0, 200.0]          # the rig itself untouched
+    assert changed.controller["nzs"] == rig.controller["nzs"]
