@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from urllib.parse import parse_qsl, urlsplit
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from mus_hil.errors import BusError, BusOpenError
 from mus_hil.fault_injection import FaultInjectingBus, FaultSettings
@@ -273,6 +274,12 @@ class BusPort:
         self.remote_frames = 0
         # SocketCAN's send_periodic is the kernel's broadcast manager: timed without Python.
         self.periodic_in_kernel = type(bus).__name__ == "SocketcanBus"
+        # python-can's virtual bus hands a bus its own frames only when asked to (its periodic tasks
+        # send through the bus itself): without that, every frame on the controller's ids is another
+        # sender's, and the own frames need not be remembered. Other buses may echo (SocketCAN
+        # brings back what its broadcast manager sends).
+        if isinstance(bus, VirtualBus) and not bus.receive_own_messages:
+            self.echoes = False
 
     def start_periodic(self, frames: list[Frame], period: float):
         """Send `frames` one per `period`, cycling, until the returned task's stop() (or shutdown)."""

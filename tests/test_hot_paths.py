@@ -172,3 +172,17 @@ def test_python_can_s_virtual_bus_delivers_an_outgoing_message_intact():
         BusPort(a).send(Frame(0x201, b"\x10\x20\x30", 0.0))
         frame = BusPort(b).recv(1.0)
     assert (frame.arbitration_id, frame.data) == (0x201, b"\x10\x20\x30")
+
+
+def test_a_virtual_bus_port_echoes_only_when_its_bus_receives_its_own_messages():
+    import can
+
+    from mus_hil.transport import BusPort
+    quiet = can.Bus(interface="virtual", channel="echo_check_quiet")
+    loud = can.Bus(interface="virtual", channel="echo_check_loud", receive_own_messages=True)
+    try:
+        assert BusPort(quiet).echoes is False
+        assert getattr(BusPort(loud), "echoes", True) is True
+    finally:
+        quiet.shutdown()
+        loud.shutdown()
