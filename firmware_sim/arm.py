@@ -68,10 +68,9 @@ class ArmSimulator:
         # Realtime: the SYNC's answer is the synchronous PDOs alone; the tick and the periodic
         # status wait until the controller has had them (see `_take_after_answer`).
         self.tick_waits_for_answer = self._realtime
-        self._status_after_answer = False
-        self._commands_awaited = 0          # this period's commands not yet received
+        self._status_held_since: float | None = None    # the SYNC whose status waits (realtime)
+        self._commands_awaited = 0          # the commands still to come before it goes
         self._answered_at = 0.0             # when the last SYNC was answered (its event time)
-        self._status_due_at = 0.0           # the SYNC whose status waits
         self.overrides = overrides
         self.period = rig.cycle_period
         self._command_delay = overrides.command_delay_s if mode == "lockstep" else 0.0
@@ -136,7 +135,7 @@ class ArmSimulator:
             emcys = self.modules[message.node_id].on_command(message, self.sim_time)
             out = self._emcy_frames(emcys) if emcys else []
             self._commands_awaited -= 1
-            if self._status_after_answer and self._commands_awaited <= 0:
+            if self._status_held_since is not None and self._commands_awaited <= 0:
                 out += self._take_after_answer()
             return out
         if kind is Nmt:
@@ -232,8 +231,8 @@ class ArmSimulator:
     # ---- time --------------------------------------------------------------------------------
     def tick(self, now: float) -> list[Frame]:
         """Called by the runner when idle: heartbeats, realtime integration, idle watchdog."""
-        out = self._take_after_answer() if self._status_after_answer and \
-            now - self._status_due_at >= self.period / 2 else []
+        held = self._status_held_since
+        out = self._take_after_answer() if held is not None and now - held >= self.period / 2 else []
         if self.silence.late(now):
             # The controller is late or dead: the arm keeps moving under the last command, and the
             # command watchdog and the limits must see it (else a dead controller's torque stays).
@@ -311,9 +310,8 @@ class ArmSimulator:
                               _clamp(sensor.read(tau), _TORQUE_RANGE), counter, module.status_bits()))
         if self.cycles % self._status_every == 0:
             if self._realtime:
-                self._status_after_answer = True
+                self._status_held_since = self._answered_at
                 self._commands_awaited = len(self._modules)
-                self._status_due_at = self._answered_at
             else:
                 out += self._status_frames()
         return out
@@ -326,7 +324,7 @@ class ArmSimulator:
         with the cycle (with the period's last command, or at a tick half a period after the SYNC
         when the commands do not all come), so that the frames it must answer and send are not
         queued behind frames it need not."""
-        self._status_after_answer = False
+        self._status_held_since = None
         return self._status_frames()
 
     def _status_frame(self, index: int, node_id: int) -> Frame:

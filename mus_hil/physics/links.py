@@ -98,13 +98,14 @@ class PinocchioLinks:
         return self._pin.nonLinearEffects(self.model, self.data, q, v)
 
     def mass_and_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[list[list[float]], list[float]]:
-        m = self._crba(self.model, self.data, q).tolist()
-        for i, j in self._lower:
-            m[i][j] = m[j][i]
-        return m, self._nle(self.model, self.data, q, v).tolist()
+        return self._mass(q), self._nle(self.model, self.data, q, v).tolist()
 
     def mass_rows(self, q) -> list[list[float]]:
-        m = self._crba(self.model, self.data, np.asarray(q, dtype=float)).tolist()
+        return self._mass(np.asarray(q, dtype=float))
+
+    def _mass(self, q: np.ndarray) -> list[list[float]]:
+        """crba fills the upper triangle only: mirrored into the lower one."""
+        m = self._crba(self.model, self.data, q).tolist()
         for i, j in self._lower:
             m[i][j] = m[j][i]
         return m
