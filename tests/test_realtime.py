@@ -99,6 +99,36 @@ def test_a_long_stall_stops_the_run(rig, protocol):
     assert all(is_zero_idle(c) for c in last[:2]) and last[2] == Nmt(NmtCommand.STOP, 0)
 
 
+def test_a_stall_over_the_end_of_the_run_counts_the_slots_it_took(protocol):
+    """The loop is held up from a few cycles before the end until after it: those slots had no
+    cycle, so they are deadline misses, not a clean finish."""
+    rig = quick_rig(load_rig(), miss_tolerance=0.005)
+    period = rig.cycle_period
+    total = round((rig.trajectory.approach_s + 0.2) / period)
+    session, nodes, _ = fake_session(rig, protocol, configure=lambda n: n.stall.update({total - 30: 100 * period}))
+    result = session.run()
+    cycles, skipped = result.timing["cycles"], result.timing["skipped_cycles"]
+    assert cycles + skipped == total + 1 and skipped >= 25, (cycles, skipped)
+    assert result.exit_code == EXIT_FAILED and "exceed the tolerance" in result.reason
+
+
+def test_a_realtime_run_in_which_no_cycle_ran_is_a_safe_stop(rig, protocol):
+    """The loop held up from its start past its end: not a clean finish, the safe stop's path."""
+    session, nodes, _ = fake_session(rig, protocol)
+    total = round((rig.trajectory.approach_s + 0.2) / rig.cycle_period)
+    start_up = session._start_up
+
+    def then_stalled():
+        start_up()
+        session.trigger.begin_cycle = lambda: CycleTiming(total + 1, math.nan, 0.0, math.nan, math.nan, math.nan,
+                                                          total + 1)
+    session._start_up = then_stalled
+    result = session.run()
+    assert not result.completed and result.exit_code == EXIT_SAFE_STOP
+    assert result.reason == f"no cycle ran: all {total + 1} slots of the run passed while this process was held up"
+    assert nodes.decoded_sent()[-1] == Nmt(NmtCommand.STOP, 0)
+
+
 def test_misses_beyond_the_tolerance_fail_a_completed_run(protocol):
     rig = quick_rig(load_rig(), miss_tolerance=0.005)
     session, _, _ = fake_session(rig, protocol, configure=lambda n: n.drop.update({20, 60, 100}))
