@@ -299,7 +299,7 @@ class ControllerSession:
             cycle = timing.cycle
             if cycle > total:
                 # The run's last slots passed without a cycle (a stall): they are misses too.
-                self.timing.skipped += max(0, min(timing.skipped, total - (cycle - timing.skipped) + 1))
+                self.timing.skip(max(0, min(timing.skipped, total - (cycle - timing.skipped) + 1)))
                 if self.timing.cycles == 0 and self.mode == "realtime":
                     raise SafeStop(f"no cycle ran: all {self.timing.skipped} slots of the run passed while "
                                    "this process was held up")

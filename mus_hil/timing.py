@@ -101,6 +101,11 @@ class TimingStats:
         self.window_worst = NAN     # worst SYNC -> command since the last take_window()
         self.window_cycles = 0
 
+    def skip(self, slots: int) -> None:
+        """Slots that passed without a cycle and with no cycle after them in the run (a stall
+        over its end): misses like the skipped slots `record` counts."""
+        self.skipped += slots
+
     @property
     def deadline_misses(self) -> int:
         """Slots that did not get a fresh command in time: skipped + feedback misses + overruns."""
