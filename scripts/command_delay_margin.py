@@ -11,11 +11,9 @@ from __future__ import annotations
 
 import sys
 
-from firmware_sim.simulator import SIMULATOR
+from delay_margin_sweep import run      # this script's folder: the same delayed run
 from mus_hil.protocol import Protocol
 from mus_hil.rig import load_rig
-from mus_hil.runs import RunOptions, run_simulated
-from mus_hil.simulation import SimOverrides
 
 
 def main(argv: list[str]) -> int:
@@ -27,8 +25,7 @@ def main(argv: list[str]) -> int:
     for law in laws:
         for fraction in fractions:
             delay = fraction * rig.cycle_period
-            result = run_simulated(rig, protocol, RunOptions(controller=law, mode="direct", duration=duration),
-                                   simulator=SIMULATOR, overrides=SimOverrides(command_delay_s=delay))
+            result = run(rig, protocol, law, fraction, duration)
             outcome = "completed" if result.completed else f"stopped: {result.reason}"
             saturated = result.counters.get("torque_saturated", 0)
             print(f"{law:6s} delay {fraction:.2f} T ({delay * 1e6:.0f} us): {outcome}; torque saturated in "

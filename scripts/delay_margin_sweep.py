@@ -14,13 +14,13 @@ the last delay that completed and the first that stopped, with that stop's reaso
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 
 from firmware_sim.simulator import SIMULATOR
 from mus_hil.errors import MusHilError
+from mus_hil.experiments.cases import RunSpec, prepare_rig
 from mus_hil.protocol import Protocol
-from mus_hil.rig import RigConfig, load_rig
+from mus_hil.rig import RigConfig
 from mus_hil.runs import RunOptions, run_simulated
 from mus_hil.simulation import SimOverrides
 
@@ -29,10 +29,9 @@ def parse_value(text: str):
     return [float(v) for v in text.split(":")] if ":" in text else float(text)
 
 
-def with_setting(rig: RigConfig, law: str, key: str, value) -> RigConfig:
-    controller = {k: dict(v) for k, v in rig.controller.items()}
-    controller.setdefault(law, {})[key] = value
-    return dataclasses.replace(rig, controller=controller)
+def with_setting(law: str, key: str, value) -> RigConfig:
+    """The default rig with one `[controller.LAW]` key set, as the experiments prepare it."""
+    return prepare_rig(RunSpec(law, controller_settings={law: {key: value}}))
 
 
 def run(rig: RigConfig, protocol: Protocol, law: str, fraction: float, duration: float):
@@ -75,11 +74,11 @@ def main(argv: list[str]) -> int:
     if not (duration > 0 and 0 < resolution < 1):
         print("delay_margin_sweep: DURATION_S must be > 0 and RESOLUTION in (0, 1)", file=sys.stderr)
         return 2
-    base = load_rig()
-    protocol = Protocol.load(None, base.node_ids)
+    protocol = None
     for value in values:
-        rig = with_setting(base, law, key, value)
         try:
+            rig = with_setting(law, key, value)
+            protocol = protocol or Protocol.load(None, rig.node_ids)
             ok, result, bad, reason = margin(rig, protocol, law, duration, resolution)
         except MusHilError as exc:
             print(f"delay_margin_sweep: {exc}", file=sys.stderr)

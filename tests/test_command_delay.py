@@ -91,7 +91,7 @@ def test_the_margin_sweep_bisects_to_the_last_delay_that_completes(rig_and_proto
 def test_the_margin_sweep_sets_one_controller_key(rig_and_protocol):
     sweep = _sweep_script()
     rig, _ = rig_and_protocol
-    changed = sweep.with_setting(rig, "acd", "filter_lambda", sweep.parse_value("100:100"))
+    changed = sweep.with_setting("acd", "filter_lambda", sweep.parse_value("100:100"))
     assert changed.controller["acd"]["filter_lambda"] == [100.0, 100.0]
     assert rig.controller["acd"]["filter_lambda"] == [200.0, 200.0]          # the rig itself untouched
     assert changed.controller["nzs"] == rig.controller["nzs"]
